@@ -1,0 +1,31 @@
+# Two entry points: `make demo` (the main job) and `make test`. Each creates .venv and installs the
+# project into it when that has not happened yet (or pyproject.toml changed since).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+INSTALLED := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+
+.PHONY: demo test lint bench-env clean
+
+$(INSTALLED): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $(INSTALLED)
+
+demo: $(INSTALLED)
+	$(PY) examples/env_demo.py
+
+test: $(INSTALLED)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest
+
+lint: $(INSTALLED)
+	$(VENV)/bin/ruff check .
+
+bench-env: $(INSTALLED)
+	$(PY) benchmarks/env_overhead.py --out benchmarks/results/env_overhead.json
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,0 +1,66 @@
+"""pbrl_envs: Gymnasium environments for preference-based RL with noisy scripted teachers.
+
+Importing the package registers ``PbRL/{Task}-{teacher}-v0`` for every task and registered teacher; it
+imports no simulator (each suite is imported when its first env is made).
+
+Example:
+    >>> import gymnasium as gym, pbrl_envs
+    >>> env = gym.make("PbRL/Hammer-mistake0.2-v0")
+    >>> type(env.unwrapped).__name__, env.unwrapped.feedback_left
+    ('PbRLEnv', 40000)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import MappingProxyType
+
+from pbrl_envs import teachers
+from pbrl_envs.env import PbRLEnv
+from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
+from pbrl_envs.history import Segment
+from pbrl_envs.protocol import Protocol, protocol_for
+from pbrl_envs.registration import ENV_VERSION, env_id, register_envs
+from pbrl_envs.suites import PAPER_TASKS, TASKS, TaskSpec
+from pbrl_envs.teachers import PAPER_TEACHER_GRID, Labels, ScriptedTeacher, TeacherConfig, make_teacher
+from pbrl_envs.vector import call_each, query_each
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ENV_VERSION",
+    "PAPER_TASKS",
+    "PAPER_TEACHER_GRID",
+    "Feedback",
+    "FeedbackBudgetExceeded",
+    "FeedbackLog",
+    "Labels",
+    "PbRLEnv",
+    "Protocol",
+    "ScriptedTeacher",
+    "Segment",
+    "TaskSpec",
+    "TeacherConfig",
+    "call_each",
+    "env_id",
+    "make_teacher",
+    "protocol_for",
+    "query_each",
+    "tasks",
+    "teachers",
+]
+
+
+def tasks() -> Mapping[str, TaskSpec]:
+    """Every task of the suite by name, with its source suite, native id and episode length.
+
+    Example:
+        >>> import pbrl_envs
+        >>> spec = pbrl_envs.tasks()["Hammer"]
+        >>> spec.source, spec.episode_length, spec.in_paper
+        ('metaworld', 500, True)
+    """
+    return MappingProxyType(TASKS)
+
+
+register_envs()

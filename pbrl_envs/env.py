@@ -1,0 +1,450 @@
+"""``PbRLEnv``: a task whose true reward is hidden, with a scripted teacher behind a budgeted query API."""
+
+from __future__ import annotations
+
+import difflib
+import warnings
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
+from pbrl_envs.history import History, Segment
+from pbrl_envs.protocol import Protocol, protocol_for
+from pbrl_envs.state import StateFile
+from pbrl_envs.suites import TASKS, TaskSpec
+from pbrl_envs.suites.simulator import Simulator, make_simulator
+from pbrl_envs.teachers import ScriptedTeacher, TeacherConfig
+
+RECENT_EPISODES = 10
+"""Completed episodes whose mean per-step true reward sets the equal and skip thresholds."""
+
+_TEACHER_STREAM = 0x7EAC4E
+"""Mixed with a reset seed to derive the teacher's seed, so sim and teacher draws are independent."""
+
+
+class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
+    """A preference-based RL env: the reward is hidden, preferences come from a budgeted teacher.
+
+    Made by ``gym.make("PbRL/{Task}-{teacher}-v0", **overrides)``; ``env.unwrapped`` is this class.
+    ``step`` returns reward ``0.0`` (unless ``reveal_reward=True``), ``info["step_id"]`` names each
+    transition, and ``info["episode"] = {"r": true return, "l": length}`` closes each episode. Segments of
+    ``segment_length`` steps inside one episode, named by their first step id, are compared by
+    :meth:`query`, which charges the feedback budget.
+
+    Runs and seeds: ``reset(seed=s)`` starts a *new run*: step ids restart at 0, the history and the
+    feedback log are cleared, the budget is refilled and the teacher is reseeded from ``s`` (unless
+    ``teacher_seed`` was given). That is what makes two runs with one seed identical, and what Gymnasium's
+    checker expects. ``reset()`` without a seed starts the next episode of the same run. Seed once, at the
+    start; a seeded reset that throws away answered queries warns.
+
+    Args:
+        task: A task name from :func:`pbrl_envs.tasks`, e.g. ``"Walker-walk"``.
+        teacher: A teacher spec (``"oracle"``, ``"mistake0.3"``, ``"mistake0.1_skip0.1"``) or config.
+        segment_length: Steps per queried segment (default: the task's, 50 for the paper's tasks).
+        feedback_budget: Labels the run may ask for (default: the protocol's total feedback).
+        history_capacity: Transitions kept for queries; older step ids are refused.
+        teacher_seed: Fixes the teacher's noise regardless of the reset seed.
+        reveal_reward: Return the true reward from ``step``: only for the SAC upper bound, which is not PbRL.
+        render_mode: ``"rgb_array"`` or ``None``.
+        sim_kwargs: Keyword arguments for the suite's own constructor.
+
+    Example:
+        >>> import gymnasium as gym, pbrl_envs
+        >>> env = gym.make("PbRL/Walker-walk-mistake0.3-v0")
+        >>> obs, info = env.reset(seed=0)
+        >>> for _ in range(1000):
+        ...     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> reward, truncated, info["step_id"], sorted(info["episode"])
+        (0.0, True, 999, ['l', 'r'])
+        >>> pbrl = env.unwrapped
+        >>> feedback = pbrl.query([0, 100, 200], [500, 600, 700])
+        >>> pbrl.feedback_left
+        997
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        task: str,
+        teacher: str | TeacherConfig = "oracle",
+        *,
+        segment_length: int | None = None,
+        feedback_budget: int | None = None,
+        history_capacity: int = 100_000,
+        teacher_seed: int | None = None,
+        reveal_reward: bool = False,
+        render_mode: str | None = None,
+        protocol: Protocol | Mapping[str, Any] | None = None,
+        sim_kwargs: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.task: TaskSpec = _task_spec(task)
+        self.teacher_config = teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher)
+        self.segment_length = _positive_int(
+            self.task.segment_length if segment_length is None else segment_length, "segment_length"
+        )
+        if self.segment_length > self.task.episode_length:
+            raise ValueError(
+                f"segment_length={self.segment_length} is longer than {self.task.name}'s episodes "
+                f"({self.task.episode_length} steps)"
+            )
+        self.protocol = _protocol(self.task, self.teacher_config, protocol, feedback_budget)
+        if teacher_seed is not None:
+            _nonnegative_int(teacher_seed, "teacher_seed")
+        self._fixed_teacher_seed = teacher_seed
+        self.reveal_reward = bool(reveal_reward)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is not one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+
+        self._sim: Simulator = make_simulator(self.task, render_mode=render_mode, **dict(sim_kwargs or {}))
+        self.observation_space = self._sim.observation_space
+        self.action_space = self._sim.action_space
+        self._action_shape = self.action_space.shape
+        self._history = History(history_capacity, self.observation_space.shape[0], self.action_space.shape[0])
+        self.pending_call: tuple[str, tuple[Any, ...]] | None = None
+        """A method call queued by :func:`pbrl_envs.call_each` for vector envs."""
+        self._run_started = False
+        self._start_run(teacher_seed_from=None)
+
+    # ----------------------------------------------------------------------------------------- runs
+    def _start_run(self, teacher_seed_from: int | None) -> None:
+        if self._fixed_teacher_seed is not None:
+            teacher_seed = self._fixed_teacher_seed
+        elif teacher_seed_from is not None:
+            teacher_seed = int(
+                np.random.SeedSequence([teacher_seed_from, _TEACHER_STREAM]).generate_state(1)[0]
+            )
+        else:
+            teacher_seed = int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
+        self._teacher = ScriptedTeacher(self.teacher_config, seed=teacher_seed)
+        self.teacher_seed = teacher_seed
+        """The seed the teacher's noise is keyed on in this run."""
+        self._history.num_steps = 0
+        self._episode = -1
+        self._episode_return = 0.0
+        self._episode_length = 0
+        self._recent = deque(maxlen=RECENT_EPISODES)
+        self._feedback_used = 0
+        self._log_chunks: list[FeedbackLog] = []
+        self._log_cache: FeedbackLog | None = FeedbackLog.empty()
+        self._answered: dict[tuple[int, int], int] = {}
+        self._needs_reset = True
+        self._observation: np.ndarray | None = None
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; with a seed, start a new run (see the class docstring)."""
+        super().reset(seed=seed)
+        if seed is not None:
+            if self._feedback_used:
+                warnings.warn(
+                    f"reset(seed={seed}) starts a new run: {self._feedback_used} answered queries, the "
+                    "history and the budget are discarded. Seed only the first reset of a run.",
+                    stacklevel=2,
+                )
+            self._start_run(teacher_seed_from=seed)
+        self._run_started = True
+        self._observation = self._sim.reset(seed)
+        self._episode += 1
+        self._episode_return = 0.0
+        self._episode_length = 0
+        self._needs_reset = False
+        return self._observation, {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Take one step; the reward is 0.0 unless ``reveal_reward=True``."""
+        if self._needs_reset:
+            raise RuntimeError("the episode has ended (or never started): call reset() before step()")
+        action = np.asarray(action, dtype=np.float32)
+        if action.shape != self._action_shape:
+            raise ValueError(f"action has shape {action.shape}, the action space needs {self._action_shape}")
+        if not np.isfinite(action).all():
+            raise ValueError(f"action must be finite, got {action.tolist()}")
+        observation, reward, terminated, success = self._sim.step(action)
+        step_id = self._history.append(self._observation, action, reward, self._episode)
+        self._observation = observation
+        self._episode_return += reward
+        self._episode_length += 1
+        truncated = not terminated and self._episode_length >= self.task.episode_length
+        info: dict[str, Any] = {"step_id": step_id}
+        if self._sim.reports_success:
+            info["is_success"] = success
+        if terminated or truncated:
+            info["episode"] = {"r": self._episode_return, "l": self._episode_length}
+            self._recent.append((self._episode_return, self._episode_length))
+            self._needs_reset = True
+        return observation, (reward if self.reveal_reward else 0.0), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """The current frame as an RGB array, when made with ``render_mode="rgb_array"``."""
+        return self._sim.render()
+
+    def close(self) -> None:
+        """Release the simulator."""
+        self._sim.close()
+
+    # ---------------------------------------------------------------------------------- queries
+    @property
+    def feedback_left(self) -> int:
+        """Labels the run may still ask for."""
+        return self.protocol.total_feedback - self._feedback_used
+
+    @property
+    def feedback_used(self) -> int:
+        """Labels asked for so far in this run (skipped ones included)."""
+        return self._feedback_used
+
+    @property
+    def num_steps(self) -> int:
+        """Transitions taken in this run; the next step id."""
+        return self._history.num_steps
+
+    @property
+    def oldest_step_id(self) -> int:
+        """The oldest step id that can still be queried."""
+        return self._history.oldest_id
+
+    def query(self, starts0: Any, starts1: Any) -> Feedback:
+        """Ask the teacher which segment of each pair it prefers.
+
+        Each start is the step id of a segment's first transition; the segment's ``segment_length`` steps
+        must all have been taken, still be held, and lie inside one episode. The same pair always gets the
+        same answer (mirrored when swapped), because the noise is keyed on (teacher seed, pair). Every pair
+        costs one unit of budget, skipped ones too. A query that fails charges nothing.
+
+        Raises:
+            ValueError: Starts of different lengths, not integers, negative, not taken yet, evicted, or
+                crossing an episode boundary; or a query before any step.
+            FeedbackBudgetExceeded: More pairs than :attr:`feedback_left`.
+        """
+        s0 = _starts(starts0, "starts0")
+        s1 = _starts(starts1, "starts1")
+        if len(s0) != len(s1):
+            raise ValueError(f"starts0 has {len(s0)} entries but starts1 has {len(s1)}: they must pair up")
+        if self._history.num_steps == 0:
+            raise ValueError("no step has been taken in this run yet: there are no segments to compare")
+        if len(s0) > self.feedback_left:
+            raise FeedbackBudgetExceeded(len(s0), self.feedback_left)
+        length = self.segment_length
+        self._history.check_starts(s0, length, "starts0")
+        self._history.check_starts(s1, length, "starts1")
+
+        rewards = self._history.rewards
+        answer = self._teacher.label(
+            rewards[self._history.slots(s0, length)],
+            rewards[self._history.slots(s1, length)],
+            s0,
+            s1,
+            self._mean_step_reward(),
+        )
+        rows = {
+            "starts0": s0,
+            "starts1": s1,
+            "labels": answer.labels.copy(),
+            "rational": answer.rational.copy(),
+            "corrupted": answer.corrupted.copy(),
+            "skipped": answer.skipped.copy(),
+            "flipped": answer.flipped.copy(),
+            "equal": answer.equal.copy(),
+            "env_step": np.full(len(s0), self._history.num_steps, dtype=np.int64),
+        }
+        self._reuse_earlier_answers(rows)
+
+        first_id = self._log_size()
+        query_ids = np.arange(first_id, first_id + len(s0), dtype=np.int64)
+        for i, (a, b) in enumerate(zip(s0.tolist(), s1.tolist(), strict=True)):
+            self._answered.setdefault((min(a, b), max(a, b)), first_id + i)
+        self._log_chunks.append(FeedbackLog(**rows))
+        self._log_cache = None
+        self._feedback_used += len(s0)
+        return Feedback(labels=rows["labels"], starts0=s0, starts1=s1, query_ids=query_ids)
+
+    def _reuse_earlier_answers(self, rows: dict[str, np.ndarray]) -> None:
+        """Give a pair asked before exactly its first answer, even if the equal/skip threshold moved."""
+        if not self._answered:
+            return
+        pairs = zip(rows["starts0"].tolist(), rows["starts1"].tolist(), strict=True)
+        hits = [(i, self._answered.get((min(a, b), max(a, b)))) for i, (a, b) in enumerate(pairs)]
+        hits = [(i, q) for i, q in hits if q is not None]
+        if not hits:
+            return
+        log = self.feedback_log()
+        rows_now, earlier = np.array([i for i, _ in hits]), np.array([q for _, q in hits])
+        same_order = log.starts0[earlier] == rows["starts0"][rows_now]
+        for name in ("labels", "rational"):
+            values = getattr(log, name)[earlier]
+            rows[name][rows_now] = np.where(
+                same_order, values, np.where(np.isnan(values), values, 1 - values)
+            )
+        for name in ("corrupted", "skipped", "flipped", "equal"):
+            rows[name][rows_now] = getattr(log, name)[earlier]
+
+    def _log_size(self) -> int:
+        return sum(len(chunk) for chunk in self._log_chunks)
+
+    def _mean_step_reward(self) -> float:
+        """Mean true per-step reward over the last completed episodes (the held steps before any ends)."""
+        if self._recent:
+            return sum(r for r, _ in self._recent) / sum(n for _, n in self._recent)
+        held = np.arange(self._history.oldest_id, self._history.num_steps) % self._history.capacity
+        return float(self._history.rewards[held].mean())
+
+    def segment(self, start: int) -> Segment:
+        """The observations, actions and step ids of the segment starting at ``start``."""
+        starts = _starts([start], "start")
+        if self._history.num_steps == 0:
+            raise ValueError("no step has been taken in this run yet: there are no segments")
+        self._history.check_starts(starts, self.segment_length, "start")
+        return self._history.segment(int(starts[0]), self.segment_length)
+
+    def feedback_log(self) -> FeedbackLog:
+        """Every answered query of this run, with the truth behind it. For evaluation only."""
+        if self._log_cache is None:
+            self._log_cache = FeedbackLog.concatenate(self._log_chunks)
+            self._log_chunks = [self._log_cache]
+        return self._log_cache
+
+    # ----------------------------------------------------------------------------- save/restore
+    def state_dict(self) -> dict[str, Any]:
+        """The run's teacher-side state: history, counters, budget, teacher seed, log and sim RNG.
+
+        Restore it into a fresh env of the same id with :meth:`load_state_dict`, then call ``reset()``
+        (unseeded) to continue the run: nothing is charged or drawn twice, and step ids carry on.
+        """
+        log = self.feedback_log()
+        return {
+            "task": self.task.name,
+            "teacher": self.teacher_config.name,
+            "segment_length": self.segment_length,
+            "total_feedback": self.protocol.total_feedback,
+            "teacher_seed": str(self.teacher_seed),
+            "feedback_used": self._feedback_used,
+            "episode": self._episode,
+            "recent_returns": np.array([r for r, _ in self._recent], dtype=np.float64),
+            "recent_lengths": np.array([n for _, n in self._recent], dtype=np.int64),
+            "sim_rng": self._sim.get_rng_state(),
+            "history": self._history.state_dict(),
+            "log": log.state_dict(),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore :meth:`state_dict`; the env must have the same task, teacher, segment length and budget."""
+        for key, mine in (
+            ("task", self.task.name),
+            ("teacher", self.teacher_config.name),
+            ("segment_length", self.segment_length),
+            ("total_feedback", self.protocol.total_feedback),
+        ):
+            saved = state[key]
+            if (saved.item() if isinstance(saved, np.ndarray) else saved) != mine:
+                raise ValueError(f"saved state has {key}={saved!r}, this env has {key}={mine!r}")
+        self._fixed_teacher_seed = None
+        self._start_run(teacher_seed_from=None)
+        self.teacher_seed = int(str(state["teacher_seed"]))
+        self._teacher = ScriptedTeacher(self.teacher_config, seed=self.teacher_seed)
+        self._history.load_state_dict(state["history"])
+        self._feedback_used = int(state["feedback_used"])
+        self._episode = int(state["episode"])
+        self._recent.extend(
+            zip(
+                np.asarray(state["recent_returns"]).tolist(),
+                np.asarray(state["recent_lengths"]).tolist(),
+                strict=True,
+            )
+        )
+        log = FeedbackLog.from_state_dict(state["log"])
+        self._log_chunks, self._log_cache = [log], log
+        for i, (a, b) in enumerate(zip(log.starts0.tolist(), log.starts1.tolist(), strict=True)):
+            self._answered.setdefault((min(a, b), max(a, b)), i)
+        self._sim.set_rng_state(str(state["sim_rng"]))
+        self._run_started = True
+
+    def save_state(self, path: str) -> None:
+        """Write :meth:`state_dict` to an ``.npz`` file (no pickle)."""
+        StateFile.write(path, self.state_dict())
+
+    def load_state(self, path: str) -> None:
+        """Restore a file written by :meth:`save_state`."""
+        self.load_state_dict(StateFile.read(path))
+
+    def run_pending_call(self) -> Any:
+        """Run and clear the call queued in :attr:`pending_call` (the vector-env helpers use this)."""
+        if self.pending_call is None:
+            return None
+        name, args = self.pending_call
+        self.pending_call = None
+        if name not in _VECTOR_CALLABLE:
+            raise ValueError(
+                f"{name!r} cannot be called through call_each; allowed: {sorted(_VECTOR_CALLABLE)}"
+            )
+        return getattr(self, name)(*args)
+
+
+_VECTOR_CALLABLE = frozenset(
+    {"query", "segment", "feedback_log", "state_dict", "load_state_dict", "save_state", "load_state"}
+)
+
+
+def _task_spec(task: str) -> TaskSpec:
+    if task not in TASKS:
+        close = difflib.get_close_matches(str(task), TASKS, n=3)
+        hint = f" Did you mean {', '.join(map(repr, close))}?" if close else ""
+        raise ValueError(f"unknown task {task!r}.{hint} pbrl_envs.tasks() lists all {len(TASKS)} tasks.")
+    return TASKS[task]
+
+
+def _protocol(
+    task: TaskSpec,
+    teacher: TeacherConfig,
+    protocol: Protocol | Mapping[str, Any] | None,
+    feedback_budget: int | None,
+) -> Protocol:
+    base = protocol_for(task, teacher.eps_mistake)
+    if isinstance(protocol, Protocol):
+        base = protocol
+    elif protocol is not None:
+        unknown = set(protocol) - set(base.__dataclass_fields__)
+        if unknown:
+            raise ValueError(
+                f"unknown protocol fields {sorted(unknown)}; allowed: {sorted(base.__dataclass_fields__)}"
+            )
+        base = replace(base, **protocol)
+    if feedback_budget is not None:
+        base = replace(base, total_feedback=_nonnegative_int(feedback_budget, "feedback_budget"))
+    _nonnegative_int(base.total_feedback, "total_feedback")
+    return base
+
+
+def _nonnegative_int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative int, got {value!r}")
+    return int(value)
+
+
+def _positive_int(value: Any, name: str) -> int:
+    if _nonnegative_int(value, name) == 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    return int(value)
+
+
+def _starts(values: Any, name: str) -> np.ndarray:
+    """Validate query starts: a 1-D sequence of non-negative integers, as int64."""
+    array = np.asarray(values)
+    if array.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D sequence of step ids, got shape {array.shape}")
+    if array.size and (array.dtype == bool or not np.issubdtype(array.dtype, np.integer)):
+        raise ValueError(
+            f"{name} must hold integer step ids, got {array.tolist()[0]!r} (dtype {array.dtype})"
+        )
+    array = array.astype(np.int64)
+    negative = array < 0
+    if negative.any():
+        raise ValueError(f"{name} contains {int(array[negative][0])}: step ids are non-negative")
+    return array

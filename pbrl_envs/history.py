@@ -1,0 +1,137 @@
+"""The bounded record of an env's transitions that segments are cut from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Segment:
+    """``H`` consecutive transitions of one episode, named by their step ids.
+
+    Example:
+        >>> import gymnasium as gym, pbrl_envs
+        >>> env = gym.make("PbRL/Cartpole-swingup-oracle-v0")
+        >>> _ = env.reset(seed=0)
+        >>> for _ in range(60):
+        ...     _ = env.step(env.action_space.sample())
+        >>> segment = env.unwrapped.segment(5)
+        >>> segment.observations.shape, segment.actions.shape, segment.step_ids[:3].tolist()
+        ((50, 5), (50, 1), [5, 6, 7])
+    """
+
+    observations: np.ndarray
+    """float32 ``(H, obs_dim)``: the observation each action was taken in."""
+    actions: np.ndarray
+    """float32 ``(H, act_dim)``."""
+    step_ids: np.ndarray
+    """int64 ``(H,)``: ``start, start + 1, ..., start + H - 1``."""
+
+
+class History:
+    """A ring buffer of the last ``capacity`` transitions, addressed by step id.
+
+    Step ids count up from 0 over the env's run; the transition with id ``i`` lives in slot
+    ``i % capacity`` until ``capacity`` newer ones overwrite it. Memory is fixed at construction:
+    ``capacity * (obs_dim + act_dim + 3) * ~4`` bytes.
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int) -> None:
+        if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
+            raise ValueError(f"history_capacity must be a positive int, got {capacity!r}")
+        self.capacity = int(capacity)
+        self.observations = np.zeros((self.capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros((self.capacity, act_dim), dtype=np.float32)
+        self.rewards = np.zeros(self.capacity, dtype=np.float64)
+        self.episodes = np.zeros(self.capacity, dtype=np.int64)
+        self.num_steps = 0
+        """Transitions recorded so far; the next step id."""
+
+    @property
+    def oldest_id(self) -> int:
+        """The oldest step id still held."""
+        return max(0, self.num_steps - self.capacity)
+
+    def append(self, observation: np.ndarray, action: np.ndarray, reward: float, episode: int) -> int:
+        """Record one transition and return its step id."""
+        step_id = self.num_steps
+        slot = step_id % self.capacity
+        self.observations[slot] = observation
+        self.actions[slot] = action
+        self.rewards[slot] = reward
+        self.episodes[slot] = episode
+        self.num_steps = step_id + 1
+        return step_id
+
+    def check_starts(self, starts: np.ndarray, length: int, name: str) -> None:
+        """Raise ``ValueError`` unless every start begins a held ``length``-step segment of one episode."""
+        if starts.size == 0:
+            return
+        not_taken = starts + length > self.num_steps
+        if not_taken.any():
+            bad = int(starts[not_taken][0])
+            raise ValueError(
+                f"{name} contains {bad}: the segment {bad}..{bad + length - 1} has not been taken yet "
+                f"(step ids so far: 0..{self.num_steps - 1})"
+            )
+        evicted = starts < self.oldest_id
+        if evicted.any():
+            bad = int(starts[evicted][0])
+            raise ValueError(
+                f"{name} contains {bad}, which is older than the history holds: ids below {self.oldest_id} "
+                f"were evicted (history_capacity={self.capacity}); query segments from recent steps"
+            )
+        first = self.episodes[starts % self.capacity]
+        last = self.episodes[(starts + length - 1) % self.capacity]
+        crossing = first != last
+        if crossing.any():
+            bad = int(starts[crossing][0])
+            raise ValueError(
+                f"{name} contains {bad}: the segment {bad}..{bad + length - 1} crosses an episode boundary "
+                f"(segments must lie inside one episode)"
+            )
+
+    def slots(self, starts: np.ndarray, length: int) -> np.ndarray:
+        """Buffer slots ``(N, length)`` of the segments starting at ``starts``."""
+        return (starts[:, None] + np.arange(length)) % self.capacity
+
+    def segment(self, start: int, length: int) -> Segment:
+        """The segment of ``length`` steps starting at ``start`` (already checked)."""
+        slots = self.slots(np.array([start]), length)[0]
+        return Segment(
+            observations=self.observations[slots].copy(),
+            actions=self.actions[slots].copy(),
+            step_ids=np.arange(start, start + length, dtype=np.int64),
+        )
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The held transitions in id order, and the step count."""
+        ids = np.arange(self.oldest_id, self.num_steps)
+        slots = ids % self.capacity
+        return {
+            "num_steps": np.asarray(self.num_steps),
+            "observations": self.observations[slots],
+            "actions": self.actions[slots],
+            "rewards": self.rewards[slots],
+            "episodes": self.episodes[slots],
+        }
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        """Restore what :meth:`state_dict` saved (into a history of any capacity that holds it)."""
+        num_steps = int(state["num_steps"])
+        held = len(state["rewards"])
+        if state["observations"].shape[1:] != self.observations.shape[1:]:
+            raise ValueError(
+                f"saved observations have shape {state['observations'].shape[1:]}, "
+                f"this env's are {self.observations.shape[1:]}"
+            )
+        keep = min(held, self.capacity)
+        ids = np.arange(num_steps - keep, num_steps)
+        slots = ids % self.capacity
+        self.observations[slots] = state["observations"][held - keep :]
+        self.actions[slots] = state["actions"][held - keep :]
+        self.rewards[slots] = state["rewards"][held - keep :]
+        self.episodes[slots] = state["episodes"][held - keep :]
+        self.num_steps = num_steps

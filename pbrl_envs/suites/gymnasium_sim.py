@@ -1,0 +1,67 @@
+"""Gymnasium MuJoCo v5 tasks and gymnasium-robotics Fetch tasks."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.registration import load_env_creator
+
+from pbrl_envs.suites.simulator import Simulator, flat_box, float32_box
+
+FETCH_OBSERVATION_KEYS: tuple[str, ...] = ("observation", "achieved_goal", "desired_goal")
+"""The order goal-conditioned (Fetch) observation dicts are flattened in."""
+
+
+class GymnasiumSimulator(Simulator):
+    """A Gymnasium-registered MuJoCo task, built bare (no ``TimeLimit`` or checker wrappers).
+
+    Dict observations (the Fetch tasks) are flattened in :data:`FETCH_OBSERVATION_KEYS` order. The native
+    ``info`` dict is not passed on, because its reward terms (``reward_forward``, ``reward_ctrl`` ...) would
+    reveal the hidden reward; only Fetch's ``is_success`` is kept.
+    """
+
+    def __init__(self, native_id: str, render_mode: str | None = None, **env_kwargs: Any) -> None:
+        if native_id.startswith("Fetch"):
+            import gymnasium_robotics
+
+            gym.register_envs(gymnasium_robotics)
+        spec = gym.spec(native_id)
+        kwargs = {**spec.kwargs, **env_kwargs}
+        if render_mode is not None:
+            kwargs["render_mode"] = render_mode
+        self._env = load_env_creator(spec.entry_point)(**kwargs)
+        space = self._env.observation_space
+        self._dict_keys: tuple[str, ...] | None = None
+        if isinstance(space, gym.spaces.Dict):
+            self._dict_keys = FETCH_OBSERVATION_KEYS
+            dim = sum(int(np.prod(space[key].shape)) for key in self._dict_keys)
+        else:
+            dim = int(np.prod(space.shape))
+        self.reports_success = self._dict_keys is not None
+        self.observation_space = flat_box(dim)
+        self.action_space = float32_box(self._env.action_space)
+
+    def _flatten(self, observation: Any) -> np.ndarray:
+        if self._dict_keys is None:
+            return np.asarray(observation, dtype=np.float32).ravel()
+        return np.concatenate([np.ravel(observation[key]) for key in self._dict_keys], dtype=np.float32)
+
+    def reset(self, seed: int | None) -> np.ndarray:  # noqa: D102
+        observation, _ = self._env.reset(seed=seed)
+        return self._flatten(observation)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:  # noqa: D102
+        observation, reward, terminated, _, info = self._env.step(action)
+        success = bool(info.get("is_success", False))
+        return self._flatten(observation), float(reward), bool(terminated), success
+
+    def rng(self) -> np.random.Generator:  # noqa: D102
+        return self._env.np_random
+
+    def render(self) -> np.ndarray | None:  # noqa: D102
+        return self._env.render()
+
+    def close(self) -> None:  # noqa: D102
+        self._env.close()

@@ -1,0 +1,17 @@
+"""Scripted (noisy) preference teachers, pure numpy.
+
+Example:
+    >>> import numpy as np
+    >>> from pbrl_envs.teachers import make_teacher
+    >>> teacher = make_teacher("mistake0.3", seed=0)
+    >>> out = teacher.label(np.zeros((1, 4)), np.ones((1, 4)), np.array([0]), np.array([9]), 0.5)
+    >>> out.rational.tolist()
+    [1.0]
+"""
+
+from __future__ import annotations
+
+from pbrl_envs.teachers.config import PAPER_TEACHER_GRID, TeacherConfig
+from pbrl_envs.teachers.scripted import Labels, ScriptedTeacher, make_teacher
+
+__all__ = ["PAPER_TEACHER_GRID", "Labels", "ScriptedTeacher", "TeacherConfig", "make_teacher"]

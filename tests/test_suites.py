@@ -1,0 +1,126 @@
+"""Every task: the static table matches the installed suites, and each passes Gymnasium's checker."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import pbrl_envs
+from pbrl_envs.suites import table
+
+TASKS = pbrl_envs.tasks()
+
+
+def test_table_matches_the_installed_dm_control_suite():
+    from dm_control import suite
+
+    assert set(table.DM_CONTROL_TASKS) == set(suite.ALL_TASKS)
+
+
+def test_table_matches_the_installed_metaworld():
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+    assert set(table.METAWORLD_TASKS) == set(ALL_V3_ENVIRONMENTS)
+
+
+def test_table_matches_the_registered_gymnasium_episode_lengths():
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    for native, length in table.GYMNASIUM_MUJOCO_TASKS + table.GYMNASIUM_ROBOTICS_TASKS:
+        assert gym.spec(native).max_episode_steps == length, native
+
+
+def test_tasks_lists_sources_lengths_and_the_paper_six():
+    assert len(TASKS) == 51 + 50 + 11 + 4
+    assert {name for name, spec in TASKS.items() if spec.in_paper} == set(pbrl_envs.PAPER_TASKS)
+    assert TASKS["Quadruped-walk"].source == "dm_control" and TASKS["Quadruped-walk"].episode_length == 1000
+    assert TASKS["Sweep-into"].native_id == "sweep-into-v3" and TASKS["Sweep-into"].episode_length == 500
+    assert TASKS["FetchPushDense"].segment_length == 25
+    with pytest.raises(TypeError):
+        TASKS["Hammer"] = TASKS["Walker-walk"]  # read-only view
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_gymnasium_check_env(task):
+    env = gym.make(pbrl_envs.env_id(task, "mistake0.1"))
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.dtype == np.float32 and obs.ndim == 1
+    assert env.observation_space.contains(obs)
+    env.close()
+
+
+def test_stable_baselines3_check_env_on_the_paper_tasks():
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    for task in pbrl_envs.PAPER_TASKS:
+        sb3_check_env(gym.make(pbrl_envs.env_id(task)), warn=True)
+
+
+def test_dm_control_observations_are_flattened_in_spec_order():
+    from dm_control import suite
+
+    env = gym.make("PbRL/Walker-walk-oracle-v0")
+    obs, _ = env.reset(seed=4)
+    reference = suite.load("walker", "walk", task_kwargs={"random": 4})
+    timestep = reference.reset()
+    assert list(timestep.observation) == ["orientations", "height", "velocity"]
+    expected = np.concatenate([np.ravel(v) for v in timestep.observation.values()]).astype(np.float32)
+    np.testing.assert_array_equal(obs, expected)
+    action = np.full(6, 0.3, dtype=np.float32)
+    obs, *_ = env.step(action)
+    expected = np.concatenate([np.ravel(v) for v in reference.step(action).observation.values()])
+    np.testing.assert_allclose(obs, expected.astype(np.float32))
+
+
+@pytest.mark.parametrize(
+    ("task", "length"), [("Walker-walk", 1000), ("Hammer", 500), ("FetchReachDense", 50)]
+)
+def test_native_episode_length(task, length):
+    env = gym.make(pbrl_envs.env_id(task), reveal_reward=True)
+    env.reset(seed=0)
+    for step in range(1, length + 1):
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+        assert not terminated
+        assert truncated == (step == length)
+    assert info["episode"]["l"] == length
+
+
+def _initial_observations(task: str, seed: int, resets: int) -> np.ndarray:
+    env = gym.make(pbrl_envs.env_id(task))
+    first, _ = env.reset(seed=seed)
+    observations = [first]
+    for _ in range(resets - 1):
+        env.step(env.action_space.sample() * 0)
+        observations.append(env.reset()[0])
+    return np.array(observations)
+
+
+@pytest.mark.parametrize("task", ["Hammer", "Sweep-into", "Button-press", "Walker-walk"])
+def test_every_reset_rerandomises_reproducibly_from_the_seed(task):
+    a = _initial_observations(task, seed=11, resets=4)
+    np.random.seed(12345)  # noqa: NPY002  Meta-World's trap: its default draws from the global RNG
+    b = _initial_observations(task, seed=11, resets=4)
+    c = _initial_observations(task, seed=12, resets=4)
+    np.testing.assert_array_equal(a, b)
+    assert all(not np.array_equal(a[i], a[i + 1]) for i in range(3)), "positions must change every reset"
+    assert not np.array_equal(a, c)
+
+
+def test_metaworld_reports_success_every_step():
+    env = gym.make("PbRL/Button-press-oracle-v0")
+    env.reset(seed=0)
+    for _ in range(5):
+        info = env.step(env.action_space.sample())[-1]
+        assert isinstance(info["is_success"], bool)
+    assert set(info) == {"step_id", "is_success"}
+
+
+def test_native_info_is_withheld_because_it_reveals_the_reward():
+    env = gym.make("PbRL/HalfCheetah-oracle-v0")
+    env.reset(seed=0)
+    info = env.step(env.action_space.sample())[-1]
+    assert set(info) == {"step_id"}
