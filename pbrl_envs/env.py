@@ -192,6 +192,11 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ---------------------------------------------------------------------------------- queries
     @property
+    def is_pbrl(self) -> bool:
+        """False when made with ``reveal_reward=True``: such a run sees the true reward and is not PbRL."""
+        return not self.reveal_reward
+
+    @property
     def feedback_left(self) -> int:
         """Labels the run may still ask for."""
         return self.protocol.total_feedback - self._feedback_used

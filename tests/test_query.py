@@ -38,7 +38,8 @@ def test_reveal_reward_passes_the_true_return_through():
         done = terminated or truncated
     assert total != 0.0
     assert total == pytest.approx(info["episode"]["r"])
-    assert env.unwrapped.reveal_reward
+    assert env.unwrapped.reveal_reward and not env.unwrapped.is_pbrl
+    assert gym.make(f"PbRL/{FAST_TASK}-oracle-v0").unwrapped.is_pbrl
 
 
 def test_labels_match_the_teacher_on_the_true_rewards_with_the_recent_episode_mean():
@@ -272,3 +273,19 @@ def test_seeded_reset_starts_a_new_run_and_warns_if_it_drops_answers(reacher):
     assert (pbrl.num_steps, pbrl.feedback_used, len(pbrl.feedback_log())) == (0, 0, 0)
     _, _, _, _, info = reacher.step(reacher.action_space.sample())
     assert info["step_id"] == 0
+
+
+@pytest.mark.parametrize("eps", [0.1, 0.3])
+def test_observed_corruption_rate_lies_in_a_binomial_band_of_eps(eps):
+    from scipy.stats import binomtest
+
+    env = gym.make(f"PbRL/{FAST_TASK}-mistake{eps:g}-v0", feedback_budget=10_000)
+    rollout(env, 1000, seed=2)
+    starts = (50 * np.arange(20)[:, None] + np.arange(26)).ravel()
+    pairs = np.array([(a, b) for a in starts for b in starts if a < b])
+    chosen = pairs[np.random.default_rng(3).choice(len(pairs), 4000, replace=False)]
+    env.unwrapped.query(chosen[:, 0], chosen[:, 1])
+    corrupted = env.unwrapped.feedback_log().corrupted
+    low, high = binomtest(int(corrupted.sum()), len(corrupted), eps).proportion_ci(0.999)
+    assert low <= eps <= high
+    assert not (low <= eps + 0.05 <= high), "the band must be tight enough to tell eps from eps + 0.05"
