@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import math
 import warnings
 from collections import deque
 from collections.abc import Mapping
@@ -46,6 +47,8 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         task: A task name from :func:`pbrl_envs.tasks`, e.g. ``"Walker-walk"``.
         teacher: A teacher spec (``"oracle"``, ``"mistake0.3"``, ``"mistake0.1_skip0.1"``) or config.
         segment_length: Steps per queried segment (default: the task's, 50 for the paper's tasks).
+        episode_length: Truncate episodes earlier than the task's native length. Use this rather than
+            ``gym.make(max_episode_steps=...)``, whose ``TimeLimit`` would end episodes behind the env's back.
         feedback_budget: Labels the run may ask for (default: the protocol's total feedback).
         history_capacity: Transitions kept for queries; older step ids are refused.
         teacher_seed: Fixes the teacher's noise regardless of the reset seed.
@@ -75,6 +78,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         teacher: str | TeacherConfig = "oracle",
         *,
         segment_length: int | None = None,
+        episode_length: int | None = None,
         feedback_budget: int | None = None,
         history_capacity: int = 100_000,
         teacher_seed: int | None = None,
@@ -85,13 +89,22 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> None:
         self.task: TaskSpec = _task_spec(task)
         self.teacher_config = teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher)
+        self.episode_length = _positive_int(
+            self.task.episode_length if episode_length is None else episode_length, "episode_length"
+        )
+        """Steps after which an episode is truncated."""
+        if self.episode_length > self.task.episode_length:
+            raise ValueError(
+                f"episode_length={self.episode_length} exceeds {self.task.name}'s native length "
+                f"({self.task.episode_length}); only shorter episodes are possible"
+            )
         self.segment_length = _positive_int(
             self.task.segment_length if segment_length is None else segment_length, "segment_length"
         )
-        if self.segment_length > self.task.episode_length:
+        if self.segment_length > self.episode_length:
             raise ValueError(
                 f"segment_length={self.segment_length} is longer than {self.task.name}'s episodes "
-                f"({self.task.episode_length} steps)"
+                f"({self.episode_length} steps)"
             )
         self.protocol = _protocol(self.task, self.teacher_config, protocol, feedback_budget)
         if teacher_seed is not None:
@@ -162,17 +175,19 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         """Take one step; the reward is 0.0 unless ``reveal_reward=True``."""
         if self._needs_reset:
             raise RuntimeError("the episode has ended (or never started): call reset() before step()")
-        action = np.asarray(action, dtype=np.float32)
+        if type(action) is not np.ndarray or action.dtype != np.float32:
+            action = np.asarray(action, dtype=np.float32)
         if action.shape != self._action_shape:
             raise ValueError(f"action has shape {action.shape}, the action space needs {self._action_shape}")
-        if not np.isfinite(action).all():
+        # A float64 sum of float32 values cannot overflow, so it is finite exactly when every entry is.
+        if not math.isfinite(action.sum(dtype=np.float64)):
             raise ValueError(f"action must be finite, got {action.tolist()}")
         observation, reward, terminated, success = self._sim.step(action)
         step_id = self._history.append(self._observation, action, reward, self._episode)
         self._observation = observation
         self._episode_return += reward
         self._episode_length += 1
-        truncated = not terminated and self._episode_length >= self.task.episode_length
+        truncated = not terminated and self._episode_length >= self.episode_length
         info: dict[str, Any] = {"step_id": step_id}
         if self._sim.reports_success:
             info["is_success"] = success

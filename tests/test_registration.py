@@ -83,6 +83,8 @@ def test_kwargs_override_any_setting():
         ({"teacher": "myopic1.5"}, ValueError, r"1\.5"),
         ({"segment_length": 0}, ValueError, "segment_length must be positive, got 0"),
         ({"segment_length": 2000}, ValueError, "longer than Walker-walk's episodes"),
+        ({"episode_length": 1001}, ValueError, "episode_length=1001 exceeds Walker-walk's native length"),
+        ({"episode_length": 40}, ValueError, r"segment_length=50 is longer than Walker-walk's episodes \(40"),
         ({"feedback_budget": -1}, ValueError, "feedback_budget must be a non-negative int, got -1"),
         ({"history_capacity": 0}, ValueError, "history_capacity must be a positive int, got 0"),
         ({"protocol": {"budget": 3}}, ValueError, r"unknown protocol fields \['budget'\]"),

@@ -89,6 +89,13 @@ def test_native_episode_length(task, length):
     assert info["episode"]["l"] == length
 
 
+def test_shorter_episodes_through_episode_length():
+    env = gym.make("PbRL/Walker-walk-oracle-v0", episode_length=120, segment_length=30)
+    env.reset(seed=0)
+    ends = [i for i in range(300) if env.step(env.action_space.sample())[3] and env.reset()]
+    assert ends == [119, 239]
+
+
 def _initial_observations(task: str, seed: int, resets: int) -> np.ndarray:
     env = gym.make(pbrl_envs.env_id(task))
     first, _ = env.reset(seed=seed)

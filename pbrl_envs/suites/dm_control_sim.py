@@ -48,7 +48,8 @@ class DMControlSimulator(Simulator):
         self.action_space = float32_box(self._compat.action_space)
 
     def _flatten(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        return np.concatenate([np.ravel(observation[key]) for key in self.observation_keys], dtype=np.float32)
+        # Entries are arrays or NumPy scalars; ``.ravel()`` handles both and is faster than ``np.ravel``.
+        return np.concatenate([observation[key].ravel() for key in self.observation_keys], dtype=np.float32)
 
     def reset(self, seed: int | None) -> np.ndarray:  # noqa: D102
         if seed is not None:
