@@ -131,3 +131,14 @@ def test_native_info_is_withheld_because_it_reveals_the_reward():
     env.reset(seed=0)
     info = env.step(env.action_space.sample())[-1]
     assert set(info) == {"step_id"}
+
+
+@pytest.mark.parametrize("task", ["Walker-walk", "Hammer", "HalfCheetah", "FetchReachDense"])
+def test_rgb_array_rendering_of_every_source(task):
+    env = gym.make(pbrl_envs.env_id(task), render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    frame = env.render()
+    env.close()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    assert frame.std() > 5, "a blank frame means the renderer did not draw the scene"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 from typing import Any
 
 import gymnasium as gym
@@ -24,13 +26,15 @@ class GymnasiumSimulator(Simulator):
 
     def __init__(self, native_id: str, render_mode: str | None = None, **env_kwargs: Any) -> None:
         if native_id.startswith("Fetch"):
-            import gymnasium_robotics
+            # Its import prints a notice about the Adroit tasks' rewards, which do not concern Fetch.
+            with contextlib.redirect_stderr(io.StringIO()):
+                import gymnasium_robotics
 
             gym.register_envs(gymnasium_robotics)
         spec = gym.spec(native_id)
         kwargs = {**spec.kwargs, **env_kwargs}
         if render_mode is not None:
-            kwargs["render_mode"] = render_mode
+            kwargs = {"width": 320, "height": 240, **kwargs, "render_mode": render_mode}
         self._env = load_env_creator(spec.entry_point)(**kwargs)
         space = self._env.observation_space
         self._dict_keys: tuple[str, ...] | None = None
