@@ -37,7 +37,7 @@ class DMControlSimulator(Simulator):
 
         self._dm_env = suite.load(domain, task, task_kwargs={"random": None, **task_kwargs})
         render_kwargs = {"width": 320, "height": 240, **(render_kwargs or {})}
-        self._compat = DmControlCompatibilityV0(
+        self._env = DmControlCompatibilityV0(
             self._dm_env, render_mode=render_mode, render_kwargs=render_kwargs
         )
         observation_spec = self._dm_env.observation_spec()
@@ -45,7 +45,7 @@ class DMControlSimulator(Simulator):
         """The order the observation dict is flattened in."""
         dim = sum(int(np.prod(observation_spec[key].shape)) for key in self.observation_keys)
         self.observation_space = flat_box(dim)
-        self.action_space = float32_box(self._compat.action_space)
+        self.action_space = float32_box(self._env.action_space)
 
     def _flatten(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         # Entries are arrays or NumPy scalars; ``.ravel()`` handles both and is faster than ``np.ravel``.
@@ -53,19 +53,10 @@ class DMControlSimulator(Simulator):
 
     def reset(self, seed: int | None) -> np.ndarray:  # noqa: D102
         if seed is not None:
-            self._compat.np_random = np.random.RandomState(seed)
+            self._env.np_random = np.random.RandomState(seed)
         return self._flatten(self._dm_env.reset().observation)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:  # noqa: D102
         timestep = self._dm_env.step(action)
         terminated = timestep.last() and timestep.discount == 0
         return self._flatten(timestep.observation), float(timestep.reward or 0.0), bool(terminated), False
-
-    def rng(self) -> np.random.RandomState:  # noqa: D102
-        return self._compat.np_random
-
-    def render(self) -> np.ndarray | None:  # noqa: D102
-        return self._compat.render()
-
-    def close(self) -> None:  # noqa: D102
-        self._compat.close()

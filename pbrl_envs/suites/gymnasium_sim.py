@@ -60,12 +60,3 @@ class GymnasiumSimulator(Simulator):
         observation, reward, terminated, _, info = self._env.step(action)
         success = bool(info.get("is_success", False))
         return self._flatten(observation), float(reward), bool(terminated), success
-
-    def rng(self) -> np.random.Generator:  # noqa: D102
-        return self._env.np_random
-
-    def render(self) -> np.ndarray | None:  # noqa: D102
-        return self._env.render()
-
-    def close(self) -> None:  # noqa: D102
-        self._env.close()

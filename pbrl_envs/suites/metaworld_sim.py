@@ -53,12 +53,3 @@ class MetaWorldSimulator(Simulator):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:  # noqa: D102
         observation, reward, _, _, info = self._env.step(action)
         return np.asarray(observation, dtype=np.float32), float(reward), False, bool(info["success"])
-
-    def rng(self) -> np.random.Generator:  # noqa: D102
-        return self._env.np_random
-
-    def render(self) -> np.ndarray | None:  # noqa: D102
-        return self._env.render()
-
-    def close(self) -> None:  # noqa: D102
-        self._env.close()

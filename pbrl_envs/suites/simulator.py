@@ -11,6 +11,7 @@ import abc
 import json
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
@@ -18,7 +19,13 @@ from pbrl_envs.suites.spec import TaskSpec
 
 
 class Simulator(abc.ABC):
-    """A raw task: ``reset``/``step`` with the true reward, flat float32 observations, seeded RNG state."""
+    """A raw task: ``reset``/``step`` with the true reward, flat float32 observations, seeded RNG state.
+
+    Every adapter keeps the suite's Gymnasium env in ``_env``; its RNG, rendering and closing are shared.
+    """
+
+    _env: gym.Env
+    """The suite's Gymnasium env (for dm_control, shimmy's compatibility env)."""
 
     observation_space: spaces.Box
     """Flat ``float32`` observations."""
@@ -35,16 +42,17 @@ class Simulator(abc.ABC):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
         """Apply ``action``; return (observation, true reward, terminated, success)."""
 
-    @abc.abstractmethod
     def rng(self) -> np.random.Generator | np.random.RandomState:
-        """The RNG the simulator draws initial states from."""
+        """The RNG the simulator draws initial states from (dm_control's is a ``RandomState``)."""
+        return self._env.np_random
 
     def render(self) -> np.ndarray | None:
         """Render the current frame (``rgb_array``), if a render mode was given."""
-        return None
+        return self._env.render()
 
-    def close(self) -> None:  # noqa: B027  (optional hook: most simulators hold nothing to release)
+    def close(self) -> None:
         """Release the simulator."""
+        self._env.close()
 
     def get_rng_state(self) -> str:
         """The simulator RNG's position, as JSON, so a restored run draws what it would have drawn."""
