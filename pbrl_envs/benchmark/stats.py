@@ -1,0 +1,124 @@
+"""Aggregate statistics over runs, as rliable defines them (Agarwal et al., 2021), in plain NumPy.
+
+Scores are arrays of shape ``(runs, tasks)``: one final score per run (seed) and task. Every interval is
+a percentile interval of a *stratified* bootstrap: runs are resampled with replacement within each task,
+so every task keeps its weight. All randomness comes from the ``np.random.Generator`` passed in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+Aggregate = Callable[[np.ndarray], float]
+"""A statistic of a ``(runs, tasks)`` score matrix."""
+
+
+def mean_and_std(scores: np.ndarray) -> tuple[float, float]:
+    """Mean and sample standard deviation (``ddof=1``) over all runs, as the paper reports them.
+
+    Example:
+        >>> mean_and_std(np.array([[1.0], [2.0], [6.0]]))
+        (3.0, 2.6457513110645907)
+    """
+    flat = _scores(scores).ravel()
+    return float(flat.mean()), float(flat.std(ddof=1)) if flat.size > 1 else 0.0
+
+
+def iqm(scores: np.ndarray) -> float:
+    """Interquartile mean: the mean of all scores after cutting ``int(0.25 * n)`` from each end.
+
+    This is rliable's ``aggregate_iqm`` (``scipy.stats.trim_mean(scores, 0.25, axis=None)``).
+
+    Example:
+        >>> iqm(np.array([[1.0], [2.0], [3.0], [100.0]]))
+        2.5
+    """
+    flat = np.sort(_scores(scores).ravel())
+    cut = int(0.25 * flat.size)
+    return float(flat[cut : flat.size - cut].mean())
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """P(X > Y): per task, the chance a random run of ``x`` beats one of ``y`` (ties count half), averaged.
+
+    Example:
+        >>> probability_of_improvement(np.array([[2.0], [3.0]]), np.array([[1.0], [3.0]]))
+        0.625
+    """
+    x, y = _scores(x), _scores(y)
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"x has {x.shape[1]} tasks and y has {y.shape[1]}: they must match")
+    per_task = [
+        np.mean((x[:, t, None] > y[None, :, t]) + 0.5 * (x[:, t, None] == y[None, :, t]))
+        for t in range(x.shape[1])
+    ]
+    return float(np.mean(per_task))
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A point estimate with its bootstrap confidence interval."""
+
+    estimate: float
+    low: float
+    high: float
+
+
+def stratified_bootstrap(
+    aggregate: Aggregate,
+    scores: np.ndarray,
+    rng: np.random.Generator,
+    repetitions: int = 2000,
+    confidence: float = 0.95,
+) -> Interval:
+    """``aggregate(scores)`` with a percentile interval of a stratified bootstrap over runs.
+
+    Example:
+        >>> scores = np.array([[1.0, 5.0], [2.0, 6.0], [3.0, 7.0]])
+        >>> interval = stratified_bootstrap(iqm, scores, np.random.default_rng(0), repetitions=500)
+        >>> interval.low <= interval.estimate <= interval.high
+        True
+    """
+    scores = _scores(scores)
+    samples = np.array([aggregate(_resample(scores, rng)) for _ in range(repetitions)])
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(samples, [tail, 100 - tail])
+    return Interval(aggregate(scores), float(low), float(high))
+
+
+def probability_of_improvement_interval(
+    x: np.ndarray,
+    y: np.ndarray,
+    rng: np.random.Generator,
+    repetitions: int = 2000,
+    confidence: float = 0.95,
+) -> Interval:
+    """:func:`probability_of_improvement` with a stratified-bootstrap interval (both sets resampled)."""
+    x, y = _scores(x), _scores(y)
+    samples = np.array(
+        [probability_of_improvement(_resample(x, rng), _resample(y, rng)) for _ in range(repetitions)]
+    )
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(samples, [tail, 100 - tail])
+    return Interval(probability_of_improvement(x, y), float(low), float(high))
+
+
+def _resample(scores: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Resample runs with replacement, independently within each task (column)."""
+    runs, tasks = scores.shape
+    rows = rng.integers(0, runs, size=(runs, tasks))
+    return scores[rows, np.arange(tasks)]
+
+
+def _scores(scores: np.ndarray) -> np.ndarray:
+    array = np.asarray(scores, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[:, None]
+    if array.ndim != 2 or array.shape[0] == 0:
+        raise ValueError(f"scores must be a non-empty (runs, tasks) array, got shape {array.shape}")
+    if not np.isfinite(array).all():
+        raise ValueError("scores must be finite")
+    return array
