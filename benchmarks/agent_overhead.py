@@ -1,0 +1,132 @@
+"""What RIME costs on top of plain SAC: wall-clock ratio of a RIME run to SB3 SAC on the true reward.
+
+Both runs use the same preset's SAC (networks, batch, learning rate, seed steps) and the same number of
+steps, in one process, one after the other; evaluation and checkpoints are off in both. SAC is trained
+with SB3's own ``learn`` on ``gym.make(id, reveal_reward=True)`` (the true reward, not PbRL). RIME's time
+is broken down into its parts (k-NN entropy, warm start, reward training, relabelling, queries, SAC).
+
+With ``--steps`` below the preset's run length the schedule is scaled down in proportion (pre-training
+steps and the label budget; sessions stay ``feedback.per_session`` labels), so that every phase still
+happens; the ratio of such a short run is an indication only: pre-training weighs more in it.
+
+    python benchmarks/agent_overhead.py --steps 120000            # the cpu preset's full run (~1.5 h)
+    python benchmarks/agent_overhead.py --steps 4000 --out benchmarks/results/agent_overhead.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+from stable_baselines3 import SAC
+
+import pbrl_envs  # noqa: F401  (registers the ids)
+from rime_agent import RIME, RIMEConfig
+from rime_agent.presets import resolve
+from rime_agent.timing import time_parts
+
+
+def scaled_config(env_id: str, preset: str, algo: str, steps: int) -> RIMEConfig:
+    """The preset resolved for ``env_id``, shortened to ``steps`` with its schedule scaled in proportion."""
+    pbrl = gym.make(env_id).unwrapped
+    full = resolve(RIMEConfig.preset(preset, algo), pbrl.task, pbrl.protocol, pbrl.feedback_left)
+    off = {"run.eval_every": 0, "run.checkpoint_every": 0, "run.progress_bar": False}
+    off["run.tensorboard"] = False
+    if steps >= full.run.total_steps:
+        return full.override({**off, "run.total_steps": steps})
+    f = steps / full.run.total_steps
+    per_session = full.feedback.per_session
+    return full.override(
+        {
+            **off,
+            "run.total_steps": steps,
+            "pretrain.seed_steps": max(100, round(f * full.pretrain.seed_steps)),
+            "pretrain.unsupervised_steps": max(100, round(f * full.pretrain.unsupervised_steps)),
+            "feedback.total": max(per_session, round(f * full.feedback.total / per_session) * per_session),
+            "feedback.every": full.feedback.every,
+            "feedback.spread_budget": True,
+        }
+    )
+
+
+def time_rime(env_id: str, config: RIMEConfig, seed: int) -> tuple[float, RIME]:
+    """Seconds of ``RIME.learn`` (building the agent excluded; its run directory is thrown away)."""
+    with tempfile.TemporaryDirectory(prefix="rime_overhead_") as run_dir:
+        agent = RIME(env_id, config, seed=seed, run_dir=run_dir)
+        start = time.perf_counter()
+        agent.learn()
+        return time.perf_counter() - start, agent
+
+
+def time_sac(env_id: str, config: RIMEConfig, seed: int) -> float:
+    """Seconds of SB3 ``SAC.learn`` on the true reward with the RIME config's SAC settings."""
+    sac = config.sac
+    model = SAC(
+        "MlpPolicy",
+        gym.make(env_id, reveal_reward=True),
+        learning_rate=sac.learning_rate,
+        buffer_size=sac.buffer_size or config.run.total_steps,
+        learning_starts=config.pretrain.seed_steps,
+        batch_size=sac.batch_size,
+        tau=sac.tau,
+        gamma=sac.gamma,
+        train_freq=1,
+        gradient_steps=1,
+        ent_coef=f"auto_{sac.init_temperature}",
+        policy_kwargs={"net_arch": list(sac.net_arch)},
+        seed=seed,
+        device=config.run.device,
+    )
+    start = time.perf_counter()
+    model.learn(config.run.total_steps)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="PbRL/Walker-walk-mistake0.3-v0")
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--algo", default="rime")
+    parser.add_argument("--steps", type=int, default=120_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--out", type=Path, default=None, help="also write the results as JSON")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+    config = scaled_config(args.env, args.preset, args.algo, args.steps)
+    rime_seconds, agent = time_rime(args.env, config, args.seed)
+    sac_seconds = time_sac(args.env, agent.config, args.seed)
+    parts = time_parts(agent.timers.state_dict())
+    parts["loop_and_other"] = rime_seconds - sum(parts.values())
+
+    print(f"{args.algo} vs SB3 SAC on the true reward: {args.env}, preset {args.preset}, {args.steps} steps")
+    print(
+        f"  schedule: seed {config.pretrain.seed_steps} + pre-training {config.pretrain.unsupervised_steps} "
+        f"steps, {agent.sessions} sessions, {agent.pbrl.feedback_used} labels, torch threads "
+        f"{torch.get_num_threads()}"
+    )
+    print(f"  SB3 SAC   {sac_seconds:8.1f} s")
+    print(f"  {args.algo:<9} {rime_seconds:8.1f} s   ratio {rime_seconds / sac_seconds:.3f} (target <= 1.25)")
+    print("  where the RIME run's time went:")
+    for name, seconds in parts.items():
+        print(f"    {name:<26} {seconds:8.2f} s  {100 * seconds / rime_seconds:5.1f} %")
+    if args.out is not None:
+        result = {
+            "env": args.env, "preset": args.preset, "algo": args.algo, "steps": args.steps, "seed": args.seed,
+            "threads": torch.get_num_threads(), "sac_seconds": sac_seconds, "rime_seconds": rime_seconds,
+            "ratio": rime_seconds / sac_seconds, "parts_seconds": parts, "sessions": agent.sessions,
+            "labels": agent.pbrl.feedback_used,
+        }  # fmt: skip
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""rime_agent: the reference RIME agent (and PEBBLE) on the PEBBLE pipeline, built on ``pbrl_envs``.
+
+It uses only the public ``pbrl_envs`` API: the env's hidden-reward ``step``, ``info["step_id"]`` and
+``info["episode"]``, and ``PbRLEnv.query`` for labels; the evaluation-only ``feedback_log()`` feeds
+diagnostics, never training (``tests/rime_agent/test_rime_public_api.py`` enforces this). Usage, outputs
+and every deliberate difference from the official RIME/BPref code: ``rime_agent/README.md``.
+
+Example:
+    >>> from rime_agent import ALGORITHMS, RIME, RIMEConfig
+    >>> cfg = RIMEConfig.preset("cpu", algo="pebble")
+    >>> cfg.warm_start.enabled, cfg.denoise.lower_bound, "rime-no-ws" in ALGORITHMS
+    (False, False, True)
+"""
+
+from __future__ import annotations
+
+from rime_agent.agent import RIME
+from rime_agent.algorithms import ALGORITHMS, Algorithm
+from rime_agent.config import (
+    DenoiseConfig,
+    FeedbackConfig,
+    PretrainConfig,
+    RewardModelConfig,
+    RIMEConfig,
+    RunConfig,
+    SACConfig,
+    WarmStartConfig,
+)
+from rime_agent.presets import PRESETS
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ALGORITHMS",
+    "PRESETS",
+    "RIME",
+    "Algorithm",
+    "DenoiseConfig",
+    "FeedbackConfig",
+    "PretrainConfig",
+    "RIMEConfig",
+    "RewardModelConfig",
+    "RunConfig",
+    "SACConfig",
+    "WarmStartConfig",
+]

@@ -1,0 +1,105 @@
+"""The named algorithm variants: RIME, PEBBLE, the paper's component ablations and robust-training baselines.
+
+Every variant is the same agent with different switches; ``ALGORITHMS[name].overrides`` are the config
+fields it sets (dotted ``section.field`` keys). The module-level factories (``rime``, ``pebble``, ...) are
+what the ``pbrl_envs.algorithms`` entry-point group points at.
+
+Example:
+    >>> from rime_agent.algorithms import ALGORITHMS
+    >>> sorted(ALGORITHMS["pebble"].overrides.items())[:2]
+    [('denoise.lower_bound', False), ('denoise.upper_bound', False)]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from rime_agent.agent import RIME
+    from rime_agent.config import RIMEConfig
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One named variant.
+
+    Attributes:
+        name: The ``--algo`` value.
+        description: What it is, in one line (the paper's component table or comparison table row).
+        overrides: Config fields it sets, as ``{"section.field": value}``.
+    """
+
+    name: str
+    description: str
+    overrides: Mapping[str, Any]
+
+
+def _switches(ws: bool, lower: bool, upper: bool) -> dict[str, Any]:
+    return {"warm_start.enabled": ws, "denoise.lower_bound": lower, "denoise.upper_bound": upper}
+
+
+_PEBBLE = _switches(False, False, False)
+
+_TABLE: tuple[Algorithm, ...] = (
+    Algorithm(
+        "rime",
+        "RIME: warm start + denoising discriminator (lower and upper bound)",
+        _switches(True, True, True),
+    ),
+    Algorithm(
+        "pebble", "PEBBLE: RIME with all three switches off (critic reset after pre-training)", _PEBBLE
+    ),
+    Algorithm(
+        "rime-ws-only", "ablation: warm start only (component table row WS)", _switches(True, False, False)
+    ),
+    Algorithm("rime-no-ws", "ablation: no warm start (tau_lower + tau_upper)", _switches(False, True, True)),
+    Algorithm(
+        "rime-no-lower", "ablation: no lower bound (warm start + tau_upper)", _switches(True, False, True)
+    ),
+    Algorithm(
+        "rime-no-upper", "ablation: no upper bound (warm start + tau_lower)", _switches(True, True, False)
+    ),
+    Algorithm(
+        "pebble-adt", "baseline: PEBBLE + adaptive denoising training", {**_PEBBLE, "denoise.adt": True}
+    ),
+    Algorithm("pebble-mae", "baseline: PEBBLE + mean absolute error loss", {**_PEBBLE, "reward.loss": "mae"}),
+    Algorithm("pebble-tce", "baseline: PEBBLE + t-CE loss (t = 4)", {**_PEBBLE, "reward.loss": "tce"}),
+    Algorithm(
+        "pebble-ls",
+        "baseline: PEBBLE + label smoothing (r = 0.1)",
+        {**_PEBBLE, "reward.loss": "label_smoothing"},
+    ),
+)
+
+ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({a.name: a for a in _TABLE})
+"""Every ``--algo`` value by name."""
+
+
+def _factory(name: str) -> Callable[..., RIME]:
+    def make(env: str | gym.Env, config: RIMEConfig | None = None, seed: int = 0, **kwargs: Any) -> RIME:
+        from rime_agent.agent import RIME
+        from rime_agent.config import RIMEConfig
+
+        base = config if config is not None else RIMEConfig.preset("cpu")
+        return RIME(env, base.with_algo(name), seed=seed, **kwargs)
+
+    make.__name__ = name.replace("-", "_")
+    make.__doc__ = f"Build the ``{name}`` agent: {ALGORITHMS[name].description}."
+    return make
+
+
+rime = _factory("rime")
+pebble = _factory("pebble")
+rime_ws_only = _factory("rime-ws-only")
+rime_no_ws = _factory("rime-no-ws")
+rime_no_lower = _factory("rime-no-lower")
+rime_no_upper = _factory("rime-no-upper")
+pebble_adt = _factory("pebble-adt")
+pebble_mae = _factory("pebble-mae")
+pebble_tce = _factory("pebble-tce")
+pebble_ls = _factory("pebble-ls")

@@ -1,0 +1,399 @@
+"""Configuration of a RIME / PEBBLE run: one frozen dataclass per part, validated on construction.
+
+A field left at ``None`` takes its value from the env when the agent is built (the env's
+:class:`pbrl_envs.Protocol`, or the paper's per-domain tables, see :mod:`rime_agent.presets`); the
+resolved config is what ``config.json`` records. The command line is generated from these classes
+(:mod:`rime_agent.cli`), so every field here is a ``--section.field`` option.
+
+Example:
+    >>> from rime_agent import RIMEConfig
+    >>> cfg = RIMEConfig.preset("cpu").with_algo("pebble").override({"denoise.alpha": 0.4})
+    >>> cfg.algo, cfg.warm_start.enabled, cfg.denoise.alpha, cfg.sac.net_arch
+    ('pebble', False, 0.4, (256, 256))
+"""
+
+from __future__ import annotations
+
+import math
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, ClassVar, Literal
+
+from rime_agent.algorithms import ALGORITHMS
+
+Sampling = Literal["uniform", "disagreement", "entropy"]
+LossName = Literal["ce", "mae", "tce", "label_smoothing"]
+TAU_UPPER = 3.0 * math.log(10.0)
+"""The paper's upper bound on the KL divergence, above which a label is flipped."""
+
+
+class _Section:
+    """Type and range checks shared by the config sections (a mixin, not a base with behaviour)."""
+
+    section: ClassVar[str] = ""
+    positive: ClassVar[tuple[str, ...]] = ()
+    unit: ClassVar[tuple[str, ...]] = ()
+
+    def __post_init__(self) -> None:
+        """Check every field's type and range; store ints given for floats as floats.
+
+        Raises:
+            ValueError: Naming the field, the bad value and what is allowed.
+        """
+        hints = typing.get_type_hints(type(self))
+        for f in fields(self):  # type: ignore[arg-type]
+            value = _checked(f"{self.section}.{f.name}", getattr(self, f.name), hints[f.name])
+            object.__setattr__(self, f.name, value)
+            if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+                continue
+            name = f"{self.section}.{f.name}"
+            alternative = " (or None for the default)" if "None" in str(hints[f.name]) else ""
+            if f.name in self.positive and not value > 0:
+                raise ValueError(f"{name} must be positive{alternative}, got {value!r}")
+            if f.name in self.unit and not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+            if not value >= 0:
+                raise ValueError(f"{name} must be non-negative{alternative}, got {value!r}")
+
+
+def _checked(name: str, value: Any, hint: Any) -> Any:
+    """``value`` if it matches the type ``hint`` (ints widened to float, lists to tuples), else raise."""
+    options = typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
+    if value is None:
+        if type(None) in options:
+            return None
+        raise ValueError(f"{name} may not be None")
+    for option in (o for o in options if o is not type(None)):
+        if typing.get_origin(option) is Literal:
+            if value in typing.get_args(option):
+                return value
+            raise ValueError(
+                f"{name}={value!r} is not allowed; allowed: {', '.join(typing.get_args(option))}"
+            )
+        if option is bool and isinstance(value, bool):
+            return value
+        if option is int and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if option is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+            return float(value)
+        if option is str and isinstance(value, str):
+            return value
+        if typing.get_origin(option) is tuple and isinstance(value, (tuple, list)):
+            if not value or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in value):
+                raise ValueError(f"{name} must be a non-empty list of positive ints, got {value!r}")
+            return tuple(value)
+    allowed = " or ".join(getattr(o, "__name__", str(o)) for o in options)
+    raise ValueError(f"{name} must be {allowed}, got {value!r} ({type(value).__name__})")
+
+
+@dataclass(frozen=True)
+class SACConfig(_Section):
+    """The SAC backbone (stable-baselines3 SAC, one gradient step per env step).
+
+    Attributes:
+        net_arch: Hidden sizes of actor and critics; None: the paper's (2x1024 DMControl, 3x256 Meta-World).
+        learning_rate: Adam learning rate (actor, critics, temperature); None: the paper's per-task value.
+        batch_size: SAC minibatch; None: 1024 DMControl, 512 Meta-World.
+        buffer_size: Replay capacity; None: the whole run.
+        gamma: Discount.
+        tau: Target-critic EMA rate.
+        init_temperature: Initial entropy temperature (learned, target entropy -|A|).
+    """
+
+    section: ClassVar[str] = "sac"
+    positive: ClassVar[tuple[str, ...]] = ("learning_rate", "batch_size", "buffer_size", "init_temperature")
+    unit: ClassVar[tuple[str, ...]] = ("gamma", "tau")
+    net_arch: tuple[int, ...] | None = None
+    learning_rate: float | None = None
+    batch_size: int | None = None
+    buffer_size: int | None = None
+    gamma: float = 0.99
+    tau: float = 0.005
+    init_temperature: float = 0.1
+
+
+@dataclass(frozen=True)
+class PretrainConfig(_Section):
+    """Random seed steps, then unsupervised pre-training on the k-NN state-entropy reward.
+
+    Attributes:
+        seed_steps: Uniform-random-action steps before any update; None: the env protocol's.
+        unsupervised_steps: Steps of entropy pre-training after the seed steps; None: the env protocol's.
+        knn_k: The k of the k-nearest-neighbour entropy estimate (the paper's 5).
+        knn_chunk: Replay rows per block of the chunked distance computation (bounds memory).
+        log_distance: Reward log(distance) as in the paper; False: the raw distance (the official code).
+    """
+
+    section: ClassVar[str] = "pretrain"
+    positive: ClassVar[tuple[str, ...]] = ("knn_k", "knn_chunk")
+    seed_steps: int | None = None
+    unsupervised_steps: int | None = None
+    knn_k: int = 5
+    knn_chunk: int = 16384
+    log_distance: bool = True
+
+
+@dataclass(frozen=True)
+class RewardModelConfig(_Section):
+    """The reward ensemble and how each feedback session trains it.
+
+    Attributes:
+        ensemble_size: Members of the ensemble.
+        hidden_dim: Units per hidden layer.
+        hidden_layers: Hidden LeakyReLU layers per member (output: tanh).
+        learning_rate: Adam learning rate (shared by warm start and preference training).
+        batch_size: Preference pairs per minibatch.
+        max_epochs: Most epochs in one session; None: 50 DMControl, 10 Meta-World.
+        min_epochs: Fewest epochs in one session; None: 15 DMControl, 5 Meta-World.
+        stop_accuracy: A session stops once training accuracy exceeds this (after min_epochs).
+        loss: ce (Bradley-Terry cross-entropy), mae, tce or label_smoothing.
+        tce_order: The t of the t-CE loss.
+        smoothing: The r of label smoothing.
+        relabel_chunk: Transitions per forward pass when relabelling the replay buffer.
+    """
+
+    section: ClassVar[str] = "reward"
+    positive: ClassVar[tuple[str, ...]] = (
+        "ensemble_size", "hidden_dim", "hidden_layers", "learning_rate", "batch_size", "max_epochs",
+        "tce_order", "relabel_chunk",
+    )  # fmt: skip
+    unit: ClassVar[tuple[str, ...]] = ("stop_accuracy", "smoothing")
+    ensemble_size: int = 3
+    hidden_dim: int = 256
+    hidden_layers: int = 3
+    learning_rate: float = 3e-4
+    batch_size: int = 128
+    max_epochs: int | None = None
+    min_epochs: int | None = None
+    stop_accuracy: float = 0.98
+    loss: LossName = "ce"
+    tce_order: int = 4
+    smoothing: float = 0.1
+    relabel_chunk: int = 65536
+
+
+@dataclass(frozen=True)
+class FeedbackConfig(_Section):
+    """When feedback sessions run and which segment pairs they ask about.
+
+    Attributes:
+        total: Labels to ask over the run (>= 0); None: the env's whole budget (it may not exceed it).
+        per_session: Labels per session; None: the env protocol's.
+        every: Env steps between sessions; None: the env protocol's.
+        spread_budget: Shorten `every` so that the whole budget is asked before the run's last interval.
+        sampling: uniform, disagreement (top ensemble std of 10x candidates) or entropy.
+        candidate_factor: Candidate pairs per asked pair for disagreement and entropy sampling.
+        first_session_uniform: The first session samples uniformly, whatever `sampling` says.
+        recent_episodes: Segments are drawn from the agent's last this many episodes.
+    """
+
+    section: ClassVar[str] = "feedback"
+    positive: ClassVar[tuple[str, ...]] = ("per_session", "every", "candidate_factor", "recent_episodes")
+    total: int | None = None
+    per_session: int | None = None
+    every: int | None = None
+    spread_budget: bool = False
+    sampling: Sampling = "disagreement"
+    candidate_factor: int = 10
+    first_session_uniform: bool = True
+    recent_episodes: int = 100
+
+
+@dataclass(frozen=True)
+class DenoiseConfig(_Section):
+    """RIME's denoising discriminator, and the ADT sample-selection baseline.
+
+    Attributes:
+        lower_bound: Train only on trusted samples, KL < tau_lower = -ln(rho) + alpha*rho + beta_t*s_KL.
+        upper_bound: Flip the labels of samples with KL > tau_upper.
+        alpha: The alpha of tau_lower.
+        beta_max: beta_t at the first reward-training epoch.
+        beta_min: The floor of beta_t = max(beta_min, beta_max - k*t), t in reward-training epochs.
+        beta_decay: The k of beta_t; None: 1/30 DMControl, 1/300 Meta-World.
+        tau_upper: The flipping threshold (the paper's 3 ln 10).
+        rho_ema: Weight of the previous rho when updating it (0: the paper's last-epoch maximum).
+        adt: Adaptive denoising training: drop the largest-loss fraction of each minibatch.
+        adt_drop_max: ADT's largest drop fraction (tau_max).
+        adt_drop_rate: ADT's drop-fraction growth per epoch (gamma); None: 0.003 DMControl, 0.0003 Meta-World.
+    """
+
+    section: ClassVar[str] = "denoise"
+    positive: ClassVar[tuple[str, ...]] = ("tau_upper",)
+    unit: ClassVar[tuple[str, ...]] = ("rho_ema", "adt_drop_max")
+    lower_bound: bool = True
+    upper_bound: bool = True
+    alpha: float = 0.5
+    beta_max: float = 3.0
+    beta_min: float = 1.0
+    beta_decay: float | None = None
+    tau_upper: float = TAU_UPPER
+    rho_ema: float = 0.0
+    adt: bool = False
+    adt_drop_max: float = 0.3
+    adt_drop_rate: float | None = None
+
+    def __post_init__(self) -> None:  # noqa: D105
+        super().__post_init__()
+        if self.beta_min > self.beta_max:
+            raise ValueError(f"denoise.beta_min={self.beta_min} is above denoise.beta_max={self.beta_max}")
+
+
+@dataclass(frozen=True)
+class WarmStartConfig(_Section):
+    """RIME's warm start: the reward model regresses the normalised intrinsic reward during pre-training.
+
+    Attributes:
+        enabled: Warm-start the reward model (and, unless reset_critic says otherwise, keep the critic).
+        delta: The delta of the clip to (-1 + delta, 1 - delta).
+        reset_critic: Re-initialise the critic after pre-training; None: exactly when warm start is off.
+    """
+
+    section: ClassVar[str] = "warm_start"
+    positive: ClassVar[tuple[str, ...]] = ("delta",)
+    enabled: bool = True
+    delta: float = 1e-8
+    reset_critic: bool | None = None
+
+
+@dataclass(frozen=True)
+class RunConfig(_Section):
+    """Length, evaluation, logging and checkpoints of a run.
+
+    Attributes:
+        total_steps: Env steps of the run; None: the env protocol's.
+        eval_every: Env steps between evaluations (0: never); None: the env protocol's.
+        eval_episodes: Deterministic episodes per evaluation; None: the env protocol's.
+        checkpoint_every: Env steps between checkpoints, taken at the next episode end (0: final only).
+        log_every: Env steps between rows of training metrics.
+        root: Folder that new run directories are made in.
+        progress_bar: Show a progress bar.
+        tensorboard: Also write TensorBoard event files.
+        device: Torch device of SAC and the reward model (cpu, cuda, or auto: cuda when there is one).
+        threads: Torch CPU threads; None: torch's default.
+    """
+
+    section: ClassVar[str] = "run"
+    positive: ClassVar[tuple[str, ...]] = ("total_steps", "eval_episodes", "log_every", "threads")
+    total_steps: int | None = None
+    eval_every: int | None = None
+    eval_episodes: int | None = None
+    checkpoint_every: int = 10_000
+    log_every: int = 1000
+    root: str = "runs"
+    progress_bar: bool = True
+    tensorboard: bool = True
+    device: str = "cpu"
+    threads: int | None = None
+
+
+SECTIONS: dict[str, type] = {
+    "sac": SACConfig,
+    "pretrain": PretrainConfig,
+    "reward": RewardModelConfig,
+    "feedback": FeedbackConfig,
+    "denoise": DenoiseConfig,
+    "warm_start": WarmStartConfig,
+    "run": RunConfig,
+}
+"""Each config section's class by its field name in :class:`RIMEConfig` (and ``--section.`` prefix)."""
+
+
+@dataclass(frozen=True)
+class RIMEConfig:
+    """Everything a run is configured by.
+
+    Attributes:
+        algo: The variant's name (a key of :data:`rime_agent.ALGORITHMS`); set by :meth:`with_algo`.
+        preset_name: The preset it started from.
+        sac: The SAC backbone.
+        pretrain: Seed steps and unsupervised pre-training.
+        reward: The reward ensemble and its training.
+        feedback: Feedback sessions and query selection.
+        denoise: The denoising discriminator (and ADT).
+        warm_start: The reward-model warm start.
+        run: Length, evaluation, logging and checkpoints.
+
+    Example:
+        >>> from rime_agent import RIMEConfig
+        >>> RIMEConfig.preset("smoke").run.total_steps
+        2000
+    """
+
+    algo: str = "rime"
+    preset_name: str = "paper"
+    sac: SACConfig = field(default_factory=SACConfig)
+    pretrain: PretrainConfig = field(default_factory=PretrainConfig)
+    reward: RewardModelConfig = field(default_factory=RewardModelConfig)
+    feedback: FeedbackConfig = field(default_factory=FeedbackConfig)
+    denoise: DenoiseConfig = field(default_factory=DenoiseConfig)
+    warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def __post_init__(self) -> None:
+        """Check the algorithm name and that each section has its class.
+
+        Raises:
+            ValueError: For an unknown algorithm.
+        """
+        if self.algo not in ALGORITHMS:
+            raise ValueError(f"unknown algo {self.algo!r}; allowed: {', '.join(ALGORITHMS)}")
+        for name, cls in SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+
+    @classmethod
+    def preset(cls, name: str, algo: str = "rime") -> RIMEConfig:
+        """The named preset (``paper``, ``cpu``, ``demo``, ``smoke``) for ``algo``.
+
+        Raises:
+            ValueError: For an unknown preset or algorithm, naming what is allowed.
+        """
+        from rime_agent.presets import PRESETS
+
+        if name not in PRESETS:
+            raise ValueError(f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}")
+        return cls(preset_name=name).override(PRESETS[name]).with_algo(algo)
+
+    def with_algo(self, algo: str) -> RIMEConfig:
+        """This config with the switches of the named variant (see :mod:`rime_agent.algorithms`)."""
+        if algo not in ALGORITHMS:
+            raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(ALGORITHMS)}")
+        return replace(self.override(ALGORITHMS[algo].overrides), algo=algo)
+
+    def override(self, updates: Mapping[str, Any]) -> RIMEConfig:
+        """This config with ``{"section.field": value}`` replaced (values are validated).
+
+        Raises:
+            ValueError: For an unknown section or field, listing the allowed ones.
+        """
+        grouped: dict[str, dict[str, Any]] = {}
+        for key, value in updates.items():
+            section, _, name = key.partition(".")
+            if section not in SECTIONS:
+                raise ValueError(f"unknown config section in {key!r}; allowed: {', '.join(SECTIONS)}")
+            allowed = [f.name for f in fields(SECTIONS[section])]
+            if name not in allowed:
+                raise ValueError(f"unknown field {key!r}; {section} has: {', '.join(allowed)}")
+            grouped.setdefault(section, {})[name] = value
+        return replace(self, **{s: replace(getattr(self, s), **kw) for s, kw in grouped.items()})
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (tuples become lists)."""
+        out: dict[str, Any] = {"algo": self.algo, "preset_name": self.preset_name}
+        for name in SECTIONS:
+            section = getattr(self, name)
+            out[name] = {
+                f.name: list(v) if isinstance(v := getattr(section, f.name), tuple) else v
+                for f in fields(section)
+            }
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RIMEConfig:
+        """Rebuild a config from :meth:`to_dict` (e.g. a run's ``config.json``)."""
+        sections = {name: SECTIONS[name](**data.get(name, {})) for name in SECTIONS}
+        return cls(algo=data.get("algo", "rime"), preset_name=data.get("preset_name", "paper"), **sections)

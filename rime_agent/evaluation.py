@@ -1,0 +1,52 @@
+"""Evaluation: deterministic episodes on a separate env instance (never the training env)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+
+
+class Evaluator:
+    """Runs deterministic episodes on its own env and reports the protocol's metric.
+
+    The env is seeded once, at its first reset; later resets continue its run, so a restored
+    ``state_dict`` of the env (after a resume) continues where it stopped.
+
+    Args:
+        env: A separate instance of the training env's id (made with ``feedback_budget=0``).
+        metric: ``"return"`` (the true episode return from ``info["episode"]``) or ``"success_rate"``
+            (the percentage of episodes with ``info["is_success"]`` true at any step).
+        seed: The seed of the first reset.
+
+    Example:
+        >>> import gymnasium as gym, numpy as np, pbrl_envs
+        >>> from rime_agent.evaluation import Evaluator
+        >>> env = gym.make("PbRL/Reacher-oracle-v0", feedback_budget=0)
+        >>> ev = Evaluator(env, "return", seed=0)
+        >>> value = ev.evaluate(lambda obs: np.zeros(2, np.float32), episodes=2)
+        >>> value < 0  # Reacher's return is a negative distance cost
+        True
+    """
+
+    def __init__(self, env: gym.Env, metric: str, seed: int) -> None:
+        if metric not in ("return", "success_rate"):
+            raise ValueError(f"unknown metric {metric!r}; allowed: return, success_rate")
+        self.env, self.metric, self.seed = env, metric, seed
+        self.started = False
+
+    def evaluate(self, policy: Callable[[np.ndarray], np.ndarray], episodes: int) -> float:
+        """The metric averaged over ``episodes`` episodes of ``policy``."""
+        values = []
+        for _ in range(episodes):
+            obs, _ = self.env.reset(seed=None if self.started else self.seed)
+            self.started = True
+            success = False
+            while True:
+                obs, _, terminated, truncated, info = self.env.step(policy(obs))
+                success = success or bool(info.get("is_success", False))
+                if terminated or truncated:
+                    break
+            values.append(100.0 * success if self.metric == "success_rate" else float(info["episode"]["r"]))
+        return float(np.mean(values))

@@ -1,0 +1,135 @@
+"""The k-NN state-entropy reward of unsupervised pre-training, and the warm-start normalisation.
+
+Example:
+    >>> import torch
+    >>> from rime_agent.intrinsic import RunningMeanStd, knn_distance
+    >>> states = torch.tensor([[0.0], [1.0], [3.0], [7.0]])
+    >>> knn_distance(states[:2], states, k=1).tolist()  # the nearest *other* state
+    [1.0, 1.0]
+    >>> stats = RunningMeanStd()
+    >>> stats.update(torch.tensor([1.0, 2.0])); stats.update(torch.tensor([3.0, 4.0, 5.0]))
+    >>> round(stats.mean, 6), round(stats.var, 6)
+    (3.0, 2.0)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+
+
+def knn_distance(queries: torch.Tensor, states: torch.Tensor, k: int, chunk: int = 16384) -> torch.Tensor:
+    """Euclidean distance from each query to its k-th nearest state, skipping the query itself.
+
+    The queries are rows of ``states`` (a batch drawn from the replay buffer), so the nearest "neighbour"
+    at distance 0 is the query itself and the k-th neighbour is the (k+1)-th smallest distance. ``states``
+    is processed in blocks of ``chunk`` rows, keeping a running top-(k+1), so memory is
+    ``B * (chunk + k + 1)`` floats whatever the buffer size.
+
+    Args:
+        queries: float ``(B, obs_dim)``.
+        states: float ``(N, obs_dim)``, ``N > k``.
+        k: Which neighbour.
+        chunk: Rows of ``states`` per block.
+
+    Returns:
+        float ``(B,)``: the distances.
+    """
+    if states.shape[0] <= k:
+        raise ValueError(f"need more than k={k} states for the k-NN distance, got {states.shape[0]}")
+    best: torch.Tensor | None = None
+    for start in range(0, states.shape[0], chunk):
+        block = torch.cdist(queries, states[start : start + chunk])
+        if best is not None:
+            block = torch.cat([best, block], dim=1)
+        best = block.topk(min(k + 1, block.shape[1]), dim=1, largest=False).values
+    assert best is not None
+    return best[:, k]
+
+
+class RunningMeanStd:
+    """The exact mean and variance of every value seen so far, merged batch by batch (Chan et al.).
+
+    The official RIME/BPref ``TorchRunningMeanStd`` adds ``delta + n/N`` to the mean where the merge is
+    ``delta * n/N``; this is the correct update, so ``mean``/``var`` equal those of all values at once.
+    """
+
+    def __init__(self) -> None:
+        self.mean = 0.0
+        self.var = 1.0
+        self.count = 0
+
+    @property
+    def std(self) -> float:
+        """The (population) standard deviation."""
+        return math.sqrt(self.var)
+
+    def update(self, values: torch.Tensor) -> None:
+        """Merge a batch of values (any shape)."""
+        values = values.detach().reshape(-1).double()
+        n = values.numel()
+        if n == 0:
+            return
+        batch_mean = values.mean().item()
+        batch_var = values.var(unbiased=False).item()
+        if self.count == 0:
+            self.mean, self.var, self.count = batch_mean, batch_var, n
+            return
+        total = self.count + n
+        delta = batch_mean - self.mean
+        self.mean += delta * n / total
+        m2 = self.var * self.count + batch_var * n + delta * delta * self.count * n / total
+        self.var = m2 / total
+        self.count = total
+
+    def state_dict(self) -> dict[str, Any]:
+        """Mean, variance and count."""
+        return {"mean": self.mean, "var": self.var, "count": self.count}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        self.mean, self.var, self.count = float(state["mean"]), float(state["var"]), int(state["count"])
+
+
+def normalise(values: torch.Tensor, stats: RunningMeanStd, delta: float = 1e-8) -> torch.Tensor:
+    """The paper's warm-start normalisation ``clip((r - mean) / (3 std), -1 + delta, 1 - delta)``.
+
+    Args:
+        values: float ``(B,)`` intrinsic rewards.
+        stats: Their running statistics.
+        delta: Keeps the target strictly inside tanh's range.
+
+    Returns:
+        float ``(B,)`` in ``(-1, 1)``: the reward SAC sees during pre-training and the warm-start target.
+    """
+    scaled = (values - stats.mean) / (3.0 * max(stats.std, 1e-8))
+    return scaled.clamp(-1.0 + delta, 1.0 - delta)
+
+
+class StateEntropyReward:
+    """The pre-training reward of a replay batch: normalised k-NN entropy against the whole buffer.
+
+    Args:
+        k: The k of the k-NN estimate.
+        chunk: Buffer rows per distance block.
+        log_distance: Use ``log(distance)`` (the paper's equation); else the raw distance.
+        delta: The clip margin of :func:`normalise`.
+    """
+
+    def __init__(
+        self, k: int = 5, chunk: int = 16384, log_distance: bool = True, delta: float = 1e-8
+    ) -> None:
+        self.k = k
+        self.chunk = chunk
+        self.log_distance = log_distance
+        self.delta = delta
+        self.stats = RunningMeanStd()
+
+    def __call__(self, observations: torch.Tensor, all_observations: torch.Tensor) -> torch.Tensor:
+        """Normalised rewards ``(B,)`` of a batch ``(B, obs_dim)``; updates the running statistics."""
+        distance = knn_distance(observations, all_observations, self.k, self.chunk)
+        raw = torch.log(distance.clamp_min(1e-6)) if self.log_distance else distance
+        self.stats.update(raw)
+        return normalise(raw, self.stats, self.delta)

@@ -1,0 +1,135 @@
+"""Checkpoints (everything a killed run needs to continue) and the saved-agent file of ``RIME.save``.
+
+A checkpoint folder holds ``meta.json`` (its step, sessions and labels), ``state.pt`` (networks,
+optimisers, discriminator, counters, RNG states; tensors and plain values only, so it loads with
+``weights_only=True``), ``buffer.npz`` (the replay buffer), ``preferences.npz`` (the labelled pairs) and
+``env.npz``/``eval_env.npz``, written by the envs' own :meth:`pbrl_envs.PbRLEnv.save_state`. Restoring
+the env's state, then resetting it without a seed, continues its run: step ids carry on and no query is
+charged twice.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from rime_agent.config import RIMEConfig
+from rime_agent.run_dir import RunDir
+from rime_agent.sac import load_sac_state, sac_state
+
+if TYPE_CHECKING:
+    from rime_agent.agent import RIME
+
+_COUNTERS = (
+    "step",
+    "episode",
+    "sessions",
+    "feedback_asked",
+    "next_session",
+    "next_checkpoint",
+    "env_started",
+)
+
+
+def _rng_state(rng: np.random.Generator) -> str:
+    return json.dumps(rng.bit_generator.state)
+
+
+def _set_rng_state(rng: np.random.Generator, state: str) -> None:
+    rng.bit_generator.state = json.loads(state)
+
+
+def agent_state(agent: RIME) -> dict[str, Any]:
+    """Everything of ``agent`` that changes during training, except the buffer, labels and envs."""
+    return {
+        "counters": {name: int(getattr(agent, name)) for name in _COUNTERS},
+        "mid_episode": agent.obs is not None,
+        "sac": sac_state(agent.model),
+        "trainer": agent.trainer.state_dict(),
+        "intrinsic": agent.intrinsic.stats.state_dict(),
+        "action_rng": _rng_state(agent.action_rng),
+        "query_rng": _rng_state(agent.query_rng),
+        "critic_gen": agent.critic_gen.get_state(),
+        "torch_rng": torch.get_rng_state(),
+        "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+        "timers": agent.timers.state_dict(),
+        "eval_started": agent.evaluator is not None and agent.evaluator.started,
+    }
+
+
+def save_checkpoint(agent: RIME, run: RunDir) -> None:
+    """Write a checkpoint of ``agent`` into ``run`` (atomically: a kill leaves the previous one)."""
+
+    def write(folder: Path) -> None:
+        meta = {"step": agent.step, "sessions": agent.sessions, "feedback_used": agent.pbrl.feedback_used}
+        (folder / "meta.json").write_text(json.dumps(meta) + "\n")
+        torch.save(agent_state(agent), folder / "state.pt")
+        np.savez(folder / "buffer.npz", **agent.buffer.state_dict())
+        np.savez(folder / "preferences.npz", **agent.data.state_dict())
+        agent.pbrl.save_state(str(folder / "env.npz"))
+        if agent.evaluator is not None:
+            agent.evaluator.env.unwrapped.save_state(str(folder / "eval_env.npz"))
+
+    run.save_checkpoint(write)
+
+
+def load_checkpoint(agent: RIME, folder: Path) -> None:
+    """Restore ``agent`` (freshly built from the run's config) from a checkpoint folder."""
+    state = torch.load(folder / "state.pt", weights_only=True)
+    for name, value in state["counters"].items():
+        setattr(agent, name, bool(value) if name == "env_started" else int(value))
+    if state["mid_episode"]:
+        agent.episode += 1  # the env resets into a new episode, so the interrupted one is closed here
+    load_sac_state(agent.model, state["sac"])
+    agent.trainer.load_state_dict(state["trainer"])
+    agent.intrinsic.stats.load_state_dict(state["intrinsic"])
+    _set_rng_state(agent.action_rng, state["action_rng"])
+    _set_rng_state(agent.query_rng, state["query_rng"])
+    agent.critic_gen.set_state(state["critic_gen"])
+    torch.set_rng_state(state["torch_rng"])
+    if state["cuda_rng"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda_rng"])
+    agent.timers.load_state_dict(state["timers"])
+    with np.load(folder / "buffer.npz") as data:
+        agent.buffer.load_state_dict(dict(data))
+    with np.load(folder / "preferences.npz") as data:
+        agent.data.load_state_dict(dict(data))
+    agent.pbrl.load_state(str(folder / "env.npz"))
+    agent.obs = None  # the next step resets the env without a seed, continuing its run
+    if (folder / "eval_env.npz").exists():
+        evaluator = agent.build_evaluator()
+        evaluator.env.unwrapped.load_state(str(folder / "eval_env.npz"))
+        evaluator.started = bool(state["eval_started"])
+    agent.set_phase()
+
+
+def save_model_file(agent: RIME, path: Path) -> None:
+    """Write the trained agent (config, SAC, reward model) to ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(
+        {
+            "env_id": agent.env_id,
+            "env_kwargs": json.dumps(agent.env_kwargs),
+            "seed": agent.seed,
+            "config": json.dumps(agent.config.to_dict()),
+            "sac": sac_state(agent.model),
+            "reward_model": agent.reward_model.state_dict(),
+        },
+        path,
+    )
+
+
+def load_model_file(cls: type[RIME], path: Path, env: str | gym.Env | None = None) -> RIME:
+    """The agent saved by :func:`save_model_file`."""
+    data = torch.load(path, weights_only=True)
+    config = RIMEConfig.from_dict(json.loads(data["config"]))
+    kwargs = json.loads(data["env_kwargs"]) if env is None else {}
+    agent = cls(env if env is not None else data["env_id"], config, seed=data["seed"], env_kwargs=kwargs)
+    load_sac_state(agent.model, data["sac"])
+    agent.reward_model.load_state_dict(data["reward_model"])
+    return agent

@@ -1,0 +1,152 @@
+"""Presets, and resolving a config's ``None`` fields from the env (its protocol and the paper's tables).
+
+- ``paper``: the paper's networks, batch sizes and schedules (its SAC, PEBBLE and RIME tables, the env's
+  protocol for budgets and steps): 1M steps, for a GPU machine (``run.device=auto``).
+- ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, sessions spaced so the env's whole budget is asked
+  (on Walker-walk-mistake0.3: 1000 labels, 100 a session, every 10k steps); about 40 minutes on one core.
+- ``demo``: ``cpu`` shortened to 15k steps and 500 labels (5 sessions): a few minutes, for ``make demo``.
+- ``smoke``: tiny networks and schedules that finish in well under a minute, for tests.
+
+Example:
+    >>> import gymnasium as gym, pbrl_envs
+    >>> from rime_agent import RIMEConfig
+    >>> from rime_agent.presets import resolve
+    >>> env = gym.make("PbRL/Walker-walk-mistake0.3-v0").unwrapped
+    >>> cfg = resolve(RIMEConfig.preset("cpu"), env.task, env.protocol, env.feedback_left)
+    >>> cfg.feedback.every, cfg.sac.learning_rate, cfg.denoise.beta_decay == 1 / 30
+    (10000, 0.0005, True)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from pbrl_envs import Protocol, TaskSpec
+from rime_agent.config import RIMEConfig
+
+PRESETS: Mapping[str, Mapping[str, Any]] = {
+    "paper": {"run.device": "auto"},
+    "cpu": {
+        "sac.net_arch": (256, 256),
+        "sac.batch_size": 256,
+        "run.total_steps": 120_000,
+        "feedback.spread_budget": True,
+        "reward.min_epochs": 5,
+        "reward.max_epochs": 25,
+    },
+    "demo": {
+        "sac.net_arch": (256, 256),
+        "sac.batch_size": 256,
+        "run.total_steps": 15_000,
+        "pretrain.unsupervised_steps": 3000,
+        "feedback.total": 500,
+        "feedback.per_session": 100,
+        "feedback.spread_budget": True,
+        "reward.min_epochs": 3,
+        "reward.max_epochs": 10,
+        "run.eval_every": 5000,
+        "run.eval_episodes": 5,
+        "run.checkpoint_every": 5000,
+    },
+    "smoke": {
+        "sac.net_arch": (64, 64),
+        "sac.batch_size": 64,
+        "reward.hidden_dim": 64,
+        "reward.min_epochs": 1,
+        "reward.max_epochs": 3,
+        "pretrain.seed_steps": 200,
+        "pretrain.unsupervised_steps": 300,
+        "feedback.total": 60,
+        "feedback.per_session": 20,
+        "feedback.every": 400,
+        "feedback.candidate_factor": 5,
+        "run.total_steps": 2000,
+        "run.eval_every": 1000,
+        "run.eval_episodes": 2,
+        "run.checkpoint_every": 500,
+        "run.log_every": 250,
+    },
+}
+"""Each preset's overrides of the defaults (which are the paper's)."""
+
+_SAC_LEARNING_RATE = {"Walker-walk": 5e-4, "Cheetah-run": 1e-3, "Quadruped-walk": 1e-4}
+"""The paper's SAC table; other dm_control tasks use Walker's rate."""
+
+
+def domain_defaults(task: TaskSpec) -> dict[str, Any]:
+    """The paper's per-domain values for ``task`` (DMControl or Meta-World; other suites: noted below).
+
+    Tasks from Gymnasium MuJoCo and Gymnasium-Robotics are not in the paper: they get SB3's SAC defaults
+    (``[256, 256]``, batch 256, lr 3e-4) and the DMControl values for everything else.
+    """
+    if task.source == "metaworld":
+        return {
+            "sac.net_arch": (256, 256, 256),
+            "sac.learning_rate": 3e-4,
+            "sac.batch_size": 512,
+            "reward.max_epochs": 10,
+            "reward.min_epochs": 5,
+            "denoise.beta_decay": 1 / 300,
+            "denoise.adt_drop_rate": 0.0003,
+        }
+    dmc = task.source == "dm_control"
+    return {
+        "sac.net_arch": (1024, 1024) if dmc else (256, 256),
+        "sac.learning_rate": _SAC_LEARNING_RATE.get(task.name, 5e-4) if dmc else 3e-4,
+        "sac.batch_size": 1024 if dmc else 256,
+        "reward.max_epochs": 50,
+        "reward.min_epochs": 15,
+        "denoise.beta_decay": 1 / 30,
+        "denoise.adt_drop_rate": 0.003,
+    }
+
+
+def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: int) -> RIMEConfig:
+    """``config`` with every ``None`` filled from ``task``'s domain and ``protocol``, checked against them.
+
+    Args:
+        config: The config to resolve.
+        task: The env's task.
+        protocol: The env's protocol (budget, schedule, evaluation).
+        env_budget: Labels the env still allows (``feedback_left``).
+
+    Raises:
+        ValueError: If the budget exceeds the env's or the schedule does not fit the run.
+    """
+    fill: dict[str, Any] = {}
+    defaults = {
+        **domain_defaults(task),
+        "pretrain.seed_steps": protocol.seed_steps,
+        "pretrain.unsupervised_steps": protocol.unsupervised_steps,
+        "feedback.total": env_budget,
+        "feedback.per_session": protocol.feedback_per_session,
+        "feedback.every": protocol.feedback_every,
+        "run.total_steps": protocol.total_steps,
+        "run.eval_every": protocol.eval_every,
+        "run.eval_episodes": protocol.eval_episodes,
+        "warm_start.reset_critic": not config.warm_start.enabled,
+    }
+    for key, value in defaults.items():
+        section, _, name = key.partition(".")
+        if getattr(getattr(config, section), name) is None:
+            fill[key] = value
+    config = config.override(fill)
+
+    feedback, pretrain, run = config.feedback, config.pretrain, config.run
+    if feedback.total > env_budget:
+        raise ValueError(f"feedback.total={feedback.total} exceeds the env's feedback budget of {env_budget}")
+    pretrain_end = pretrain.seed_steps + pretrain.unsupervised_steps
+    if pretrain_end >= run.total_steps:
+        raise ValueError(
+            f"pre-training (pretrain.seed_steps + pretrain.unsupervised_steps = {pretrain_end}) must end "
+            f"before run.total_steps={run.total_steps}"
+        )
+    if config.reward.min_epochs > config.reward.max_epochs:
+        r = config.reward
+        raise ValueError(f"reward.min_epochs={r.min_epochs} exceeds reward.max_epochs={r.max_epochs}")
+    if feedback.spread_budget and feedback.total > 0:
+        sessions = -(-feedback.total // feedback.per_session)
+        spread = (run.total_steps - pretrain_end) // (sessions + 1) // 100 * 100
+        config = config.override({"feedback.every": max(100, min(feedback.every, spread))})
+    return config

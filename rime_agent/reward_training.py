@@ -1,0 +1,215 @@
+"""Training the reward ensemble: the warm-start regression, and one feedback session's epochs.
+
+An epoch is one pass over the labelled pairs. With the discriminator on, it starts with one forward pass
+over all pairs (chunked) that decides, from the ensemble-mean preference, which samples are trusted and
+which are flipped; each member then trains on its own permutation of those samples in minibatches.
+
+Example:
+    >>> import numpy as np, torch
+    >>> from rime_agent.denoise import Discriminator
+    >>> from rime_agent.preferences import PreferenceDataset
+    >>> from rime_agent.reward_model import RewardEnsemble
+    >>> from rime_agent.reward_training import RewardTrainer
+    >>> g = torch.Generator().manual_seed(0)
+    >>> trainer = RewardTrainer(RewardEnsemble(3, 1, hidden_dim=16, generator=g), Discriminator(), g,
+    ...                         max_epochs=3, min_epochs=1)
+    >>> data = PreferenceDataset(segment_length=5, obs_dim=3, act_dim=1)
+    >>> rng = np.random.default_rng(0)
+    >>> o, a = rng.normal(size=(2, 8, 5, 3)).astype(np.float32), np.zeros((2, 8, 5, 1), np.float32)
+    >>> _ = data.add(o[0], a[0], o[1], a[1], rng.integers(0, 2, 8).astype(np.float32), np.arange(8),
+    ...              np.arange(8), np.arange(8))
+    >>> stats = trainer.train_session(data)
+    >>> 1 <= stats.epochs <= 3, stats.used.shape
+    (True, (8,))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from rime_agent import losses
+from rime_agent.denoise import Discriminator, training_labels
+from rime_agent.preferences import PreferenceDataset
+from rime_agent.reward_model import RewardEnsemble
+
+
+@dataclass(frozen=True)
+class SessionStats:
+    """What one session's reward training did (its last epoch, unless noted)."""
+
+    epochs: int
+    """Epochs run in this session."""
+    accuracy: float
+    """Training accuracy of the last epoch on the labels trained on (hard labels only)."""
+    loss: float
+    """Mean minibatch loss of the last epoch."""
+    used: np.ndarray
+    """bool ``(N,)``: samples trained on in the last epoch (ADT: kept by member 0)."""
+    flipped: np.ndarray
+    """bool ``(N,)``: samples trained on with the flipped label."""
+    tau_lower: float
+    """The last epoch's tau_lower (NaN without the lower bound)."""
+    beta: float
+    """The last epoch's beta_t (NaN without the discriminator)."""
+    drop: float
+    """ADT's drop fraction in the last epoch (0 without ADT)."""
+
+
+class RewardTrainer:
+    """Owns the ensemble's optimiser, the discriminator and the run-wide epoch count ``t``.
+
+    Args:
+        model: The ensemble.
+        discriminator: RIME's denoising discriminator (inactive for PEBBLE and the loss baselines).
+        generator: Draws the minibatch permutations.
+        learning_rate: Adam's learning rate.
+        batch_size: Pairs per minibatch.
+        max_epochs: Most epochs per session.
+        min_epochs: Fewest epochs per session.
+        stop_accuracy: Stop once training accuracy exceeds this (after ``min_epochs``).
+        loss: The per-sample loss (see :func:`rime_agent.losses.preference_loss`).
+        tce_order: The t of t-CE.
+        smoothing: The r of label smoothing.
+        adt: Drop the largest-loss fraction of each minibatch (adaptive denoising training).
+        adt_drop_rate: ADT's drop-fraction growth per epoch.
+        adt_drop_max: ADT's largest drop fraction.
+    """
+
+    def __init__(
+        self,
+        model: RewardEnsemble,
+        discriminator: Discriminator,
+        generator: torch.Generator,
+        learning_rate: float = 3e-4,
+        batch_size: int = 128,
+        max_epochs: int = 50,
+        min_epochs: int = 15,
+        stop_accuracy: float = 0.98,
+        loss: str = "ce",
+        tce_order: int = 4,
+        smoothing: float = 0.1,
+        adt: bool = False,
+        adt_drop_rate: float = 0.003,
+        adt_drop_max: float = 0.3,
+    ) -> None:
+        self.model, self.discriminator, self.generator = model, discriminator, generator
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=learning_rate)
+        self.batch_size, self.max_epochs, self.min_epochs = batch_size, max_epochs, min_epochs
+        self.stop_accuracy, self.loss, self.tce_order, self.smoothing = (
+            stop_accuracy,
+            loss,
+            tce_order,
+            smoothing,
+        )
+        self.adt, self.adt_drop_rate, self.adt_drop_max = adt, adt_drop_rate, adt_drop_max
+        self.epochs = 0
+        """Reward-training epochs so far in the run: the ``t`` of beta_t and of ADT's schedule."""
+
+    def warm_start_step(self, obs: torch.Tensor, act: torch.Tensor, target: torch.Tensor) -> float:
+        """One Adam step of ``1/2 (r_hat(s, a) - target)^2`` for every member; returns the mean loss.
+
+        Args:
+            obs: float ``(B, obs_dim)``.
+            act: float ``(B, act_dim)``.
+            target: float ``(B,)``: the normalised intrinsic reward.
+        """
+        self.model.train()
+        per_member = 0.5 * (self.model(obs, act) - target).pow(2).mean(dim=1)
+        self.optimizer.zero_grad()
+        per_member.sum().backward()
+        self.optimizer.step()
+        return float(per_member.detach().mean())
+
+    def train_session(self, data: PreferenceDataset) -> SessionStats:
+        """Train until the stopping rule holds; ``data`` holds every label collected so far."""
+        n = len(data)
+        nothing = np.zeros(n, dtype=bool)
+        stats = SessionStats(0, math.nan, math.nan, nothing, nothing, math.nan, math.nan, 0.0)
+        labels = torch.as_tensor(data.labels)
+        for epoch in range(self.max_epochs):
+            tau, beta = math.nan, math.nan
+            used, flipped, targets = torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool), labels
+            if self.discriminator.active:
+                probs = torch.sigmoid(self.model.pair_logits(data.pairs)).mean(dim=0).cpu()
+                selection = self.discriminator.select(
+                    losses.kl_divergence(labels, probs), labels, self.epochs
+                )
+                used, flipped, beta = selection.used, selection.flipped, selection.beta
+                tau = selection.tau_lower if self.discriminator.use_lower else math.nan
+                targets = training_labels(labels, flipped)
+                self.discriminator.update(losses.kl_divergence(targets, probs)[used])
+            drop = (
+                losses.adt_drop_fraction(self.epochs, self.adt_drop_rate, self.adt_drop_max)
+                if self.adt
+                else 0.0
+            )
+            accuracy, loss, kept = self._epoch(data, used.nonzero().squeeze(1), targets, drop)
+            self.epochs += 1
+            stats = SessionStats(epoch + 1, accuracy, loss, kept, flipped.numpy(), tau, beta, drop)
+            if accuracy > self.stop_accuracy and epoch + 1 >= self.min_epochs:
+                break
+        return stats
+
+    def _epoch(
+        self, data: PreferenceDataset, index: torch.Tensor, targets: torch.Tensor, drop: float
+    ) -> tuple[float, float, np.ndarray]:
+        """One pass of every member over its own permutation of ``index``; (accuracy, loss, kept mask)."""
+        self.model.train()
+        kept = np.zeros(len(data), dtype=bool)
+        m, members = len(index), self.model.ensemble_size
+        if m == 0:
+            return math.nan, math.nan, kept
+        order = torch.stack([index[torch.randperm(m, generator=self.generator)] for _ in range(members)])
+        correct = counted = 0
+        total_loss, batches = 0.0, 0
+        obs0, act0, obs1, act1 = data.pairs
+        device = self.model.device
+        for start in range(0, m, self.batch_size):
+            idx = order[:, start : start + self.batch_size]  # (E, B)
+            rows = idx.numpy()
+
+            def returns(obs: np.ndarray, act: np.ndarray, rows: np.ndarray = rows) -> torch.Tensor:
+                x = torch.from_numpy(obs[rows]).to(device), torch.from_numpy(act[rows]).to(device)
+                return self.model.forward_each(*x).sum(dim=-1)  # (E, B): each member's own minibatch
+
+            logits = returns(obs1, act1) - returns(obs0, act0)
+            y = targets[idx].to(device)
+            per_sample = losses.preference_loss(self.loss, logits, y, self.tce_order, self.smoothing)
+            if drop > 0:
+                with torch.no_grad():
+                    keep = losses.adt_keep_mask(losses.cross_entropy(logits, y), drop)
+            else:
+                keep = torch.ones_like(per_sample, dtype=torch.bool)
+            kept[rows[0][keep[0].cpu().numpy()]] = True
+            member_loss = (per_sample * keep).sum(dim=1) / keep.sum(dim=1).clamp_min(1)
+            self.optimizer.zero_grad()
+            member_loss.sum().backward()
+            self.optimizer.step()
+            c, k = losses.hard_accuracy(logits.detach(), y)
+            correct, counted = correct + c, counted + k
+            total_loss, batches = total_loss + float(member_loss.detach().mean()), batches + 1
+        accuracy = correct / counted if counted else 1.0
+        return accuracy, total_loss / batches, kept
+
+    def state_dict(self) -> dict[str, Any]:
+        """Model, optimiser, discriminator, epoch count and generator state."""
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "discriminator": self.discriminator.state_dict(),
+            "epochs": self.epochs,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.discriminator.load_state_dict(state["discriminator"])
+        self.epochs = int(state["epochs"])
+        self.generator.set_state(state["generator"])

@@ -1,0 +1,55 @@
+"""Wall-clock accounting of where a run's time goes (k-NN, reward training, relabelling, ...)."""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+
+class Timers:
+    """Accumulated seconds per named section.
+
+    Example:
+        >>> timers = Timers()
+        >>> with timers("knn"):
+        ...     pass
+        >>> sorted(timers.totals)
+        ['knn']
+    """
+
+    def __init__(self) -> None:
+        self.totals: dict[str, float] = defaultdict(float)
+
+    @contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        """Time the ``with`` block under ``name``."""
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.totals[name] += time.perf_counter() - start
+
+    def state_dict(self) -> dict[str, float]:
+        """The totals."""
+        return dict(self.totals)
+
+    def load_state_dict(self, state: dict[str, float]) -> None:
+        """Restore :meth:`state_dict`."""
+        self.totals = defaultdict(float, state)
+
+
+def time_parts(totals: dict[str, float]) -> dict[str, float]:
+    """Seconds per part of a run, each counted once (SAC updates without the k-NN and labelling inside)."""
+    label_new = totals.get("label", 0.0) - totals.get("relabel", 0.0)
+    return {
+        "knn": totals.get("knn", 0.0),
+        "warm_start": totals.get("warm_start", 0.0),
+        "reward_training": totals.get("reward_training", 0.0),
+        "relabel_sessions": totals.get("relabel", 0.0),
+        "label_new_transitions": label_new,
+        "queries": totals.get("queries", 0.0),
+        "env_steps": totals.get("env", 0.0),
+        "sac_updates": totals.get("sac_update", 0.0) - totals.get("knn", 0.0) - label_new,
+    }

@@ -1,0 +1,181 @@
+"""Configs, presets, algorithm switches and the generated CLI, including bad values and their errors."""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import fields
+from pathlib import Path
+
+import gymnasium as gym
+import pytest
+from rime_helpers import FAST_ENV
+
+import pbrl_envs  # noqa: F401
+from rime_agent import ALGORITHMS, PRESETS, RIMEConfig
+from rime_agent.cli import build_parser, config_from_args, main
+from rime_agent.config import SECTIONS
+from rime_agent.presets import resolve
+
+
+def walker():
+    return gym.make("PbRL/Walker-walk-mistake0.3-v0").unwrapped
+
+
+def test_presets_resolve_from_the_env_protocol_and_the_papers_tables():
+    env = walker()
+    paper = resolve(RIMEConfig.preset("paper"), env.task, env.protocol, env.feedback_left)
+    assert (
+        paper.sac.net_arch == (1024, 1024)
+        and paper.sac.batch_size == 1024
+        and paper.sac.learning_rate == 5e-4
+    )
+    assert (paper.feedback.total, paper.feedback.per_session, paper.feedback.every) == (1000, 100, 20000)
+    assert (paper.pretrain.seed_steps, paper.pretrain.unsupervised_steps, paper.run.total_steps) == (
+        1000,
+        9000,
+        10**6,
+    )
+    assert paper.denoise.beta_decay == pytest.approx(1 / 30) and paper.denoise.alpha == 0.5
+    cpu = resolve(RIMEConfig.preset("cpu"), env.task, env.protocol, env.feedback_left)
+    assert cpu.sac.net_arch == (256, 256) and cpu.sac.batch_size == 256
+    assert (cpu.feedback.total, cpu.feedback.per_session, cpu.feedback.every, cpu.run.total_steps) == (
+        1000, 100, 10_000, 120_000,
+    )  # fmt: skip
+    assert cpu.warm_start.reset_critic is False  # RIME keeps the critic
+
+
+def test_meta_world_gets_its_own_paper_values():
+    env = gym.make("PbRL/Hammer-mistake0.3-v0").unwrapped
+    cfg = resolve(RIMEConfig.preset("paper"), env.task, env.protocol, env.feedback_left)
+    assert cfg.sac.net_arch == (256, 256, 256) and cfg.sac.batch_size == 512 and cfg.sac.learning_rate == 3e-4
+    assert cfg.denoise.beta_decay == pytest.approx(1 / 300) and cfg.denoise.adt_drop_rate == pytest.approx(
+        3e-4
+    )
+    assert cfg.feedback.total == 80000 and cfg.feedback.every == 5000
+
+
+def test_pebble_is_rime_with_the_three_switches_off():
+    rime, pebble = RIMEConfig.preset("cpu"), RIMEConfig.preset("cpu", algo="pebble")
+    assert (rime.warm_start.enabled, rime.denoise.lower_bound, rime.denoise.upper_bound) == (True, True, True)
+    assert (pebble.warm_start.enabled, pebble.denoise.lower_bound, pebble.denoise.upper_bound) == (False,) * 3
+    env = walker()
+    assert resolve(pebble, env.task, env.protocol, env.feedback_left).warm_start.reset_critic is True
+    assert RIMEConfig.preset("cpu", algo="pebble-tce").reward.loss == "tce"
+    assert RIMEConfig.preset("cpu", algo="pebble-adt").denoise.adt
+    assert RIMEConfig.preset("cpu", algo="rime-no-lower").denoise.lower_bound is False
+
+
+def test_unknown_preset_and_algo_name_the_allowed_values():
+    with pytest.raises(ValueError, match=r"unknown preset 'laptop'; allowed: paper, cpu, demo, smoke"):
+        RIMEConfig.preset("laptop")
+    with pytest.raises(ValueError, match=r"unknown algo 'surf'; allowed: rime, pebble, .*pebble-ls"):
+        RIMEConfig.preset("cpu", algo="surf")
+
+
+def test_bad_values_name_the_field_and_what_is_allowed():
+    cfg = RIMEConfig.preset("cpu")
+    with pytest.raises(
+        ValueError, match=r"feedback.total must be non-negative \(or None for the default\), got -5"
+    ):
+        cfg.override({"feedback.total": -5})
+    with pytest.raises(ValueError, match=r"reward.batch_size must be positive, got 0"):
+        cfg.override({"reward.batch_size": 0})
+    with pytest.raises(
+        ValueError, match=r"feedback.sampling='random' is not allowed; allowed: uniform, disagreement"
+    ):
+        cfg.override({"feedback.sampling": "random"})
+    with pytest.raises(ValueError, match=r"sac.batch_size must be int or NoneType, got 2.5"):
+        cfg.override({"sac.batch_size": 2.5})
+    with pytest.raises(ValueError, match=r"unknown field 'denoise.gamma'; denoise has: lower_bound"):
+        cfg.override({"denoise.gamma": 1})
+    with pytest.raises(ValueError, match=r"unknown config section in 'pebble.x'; allowed: sac, pretrain"):
+        cfg.override({"pebble.x": 1})
+    with pytest.raises(ValueError, match=r"denoise.beta_min=4.0 is above denoise.beta_max=3.0"):
+        cfg.override({"denoise.beta_min": 4})
+
+
+def test_budget_beyond_the_envs_and_a_schedule_that_does_not_fit_are_refused():
+    env = walker()
+    with pytest.raises(ValueError, match=r"feedback.total=5000 exceeds the env's feedback budget of 1000"):
+        resolve(RIMEConfig.preset("cpu").override({"feedback.total": 5000}), env.task, env.protocol, 1000)
+    short = RIMEConfig.preset("cpu").override({"run.total_steps": 5000})
+    with pytest.raises(ValueError, match=r"pre-training .* = 10000\) must end before run.total_steps=5000"):
+        resolve(short, env.task, env.protocol, 1000)
+
+
+def test_dict_round_trip():
+    cfg = RIMEConfig.preset("demo", algo="rime-no-ws")
+    assert RIMEConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_the_cli_has_an_option_for_every_config_field():
+    options = {a.dest for a in build_parser()._actions}
+    for section, cls in SECTIONS.items():
+        for f in fields(cls):
+            assert f"{section}.{f.name}" in options
+    assert {"env", "algo", "preset", "seed", "resume", "run_dir"} <= options
+
+
+def test_cli_values_are_parsed_by_field_type():
+    args = build_parser().parse_args(
+        ["--env", FAST_ENV, "--algo", "pebble", "--preset", "smoke", "--sac.net_arch", "128,64",
+         "--feedback.total", "none", "--warm_start.enabled", "true", "--denoise.alpha", "0.4",
+         "--feedback.sampling", "entropy", "--sac.batch_size", "16"]
+    )  # fmt: skip
+    cfg = config_from_args(args)
+    assert cfg.algo == "pebble" and cfg.warm_start.enabled  # the option wins over the algo switch
+    assert cfg.sac.net_arch == (128, 64) and cfg.feedback.total is None and cfg.denoise.alpha == 0.4
+    assert cfg.feedback.sampling == "entropy" and cfg.sac.batch_size == 16
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["--env", FAST_ENV, "--preset", "laptop"],
+            "invalid choice: 'laptop' (choose from 'paper', 'cpu', 'demo', 'smoke')",
+        ),
+        (["--env", FAST_ENV, "--algo", "surf"], "invalid choice: 'surf' (choose from 'rime', 'pebble'"),
+        (
+            ["--env", FAST_ENV, "--feedback.total", "-5"],
+            "feedback.total must be non-negative (or None for the default), got -5",
+        ),
+        (["--env", FAST_ENV, "--feedback.total", "1e9"], "--feedback.total takes an int, got '1e9'"),
+        (["--env", FAST_ENV, "--warm_start.enabled", "maybe"], "--warm_start.enabled takes true or false"),
+        (
+            ["--env", FAST_ENV, "--feedback.total", "5000"],
+            "feedback.total=5000 exceeds the env's feedback budget",
+        ),
+        (["--env", "PbRL/Walker-walk-mistake0.9-v0"], "--env PbRL/Walker-walk-mistake0.9-v0: Environment"),
+        (["--preset", "smoke"], "--env is required"),
+        (["--resume", "/nonexistent/run"], "not a run directory"),
+        (["--resume", "/tmp", "--seed", "1", "--sac.tau", "0.01"], "drop --sac.tau"),
+    ],
+)
+def test_cli_errors_name_the_bad_value(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_every_preset_and_algo_builds():
+    for preset in PRESETS:
+        for algo in ALGORITHMS:
+            assert RIMEConfig.preset(preset, algo).algo == algo
+
+
+def test_entry_points_build_each_variant():
+    """The pyproject's ``pbrl_envs.algorithms`` group names every variant and points at its factory."""
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+    pyproject = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())
+    group = pyproject["project"]["entry-points"]["pbrl_envs.algorithms"]
+    assert set(group) == set(ALGORITHMS)
+    assert pyproject["project"]["scripts"]["rime-train"] == "rime_agent.cli:main"
+    for name, target in group.items():
+        module, attr = target.split(":")
+        factory = getattr(importlib.import_module(module), attr)
+        assert name in factory.__doc__
+    module, attr = group["pebble-tce"].split(":")
+    agent = getattr(importlib.import_module(module), attr)(FAST_ENV, RIMEConfig.preset("smoke"), seed=3)
+    assert agent.config.algo == "pebble-tce" and agent.config.reward.loss == "tce" and agent.seed == 3

@@ -1,0 +1,171 @@
+"""The reward ensemble and its training: shapes, seeding, chunking, soft and skipped labels, stopping rule."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from rime_agent.denoise import Discriminator
+from rime_agent.preferences import PreferenceDataset
+from rime_agent.reward_model import RewardEnsemble
+from rime_agent.reward_training import RewardTrainer
+
+
+def synthetic(n: int, noise: float = 0.0, seed: int = 0, h: int = 10) -> tuple[PreferenceDataset, np.ndarray]:
+    """Pairs whose true reward is the first observation coordinate; ``noise`` of the labels flipped."""
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(2, n, h, 3)).astype(np.float32)
+    act = np.zeros((2, n, h, 1), np.float32)
+    clean = (obs[1, :, :, 0].sum(1) > obs[0, :, :, 0].sum(1)).astype(np.float32)
+    flip = rng.random(n) < noise
+    labels = np.where(flip, 1 - clean, clean).astype(np.float32)
+    data = PreferenceDataset(h, 3, 1)
+    data.add(obs[0], act[0], obs[1], act[1], labels, np.arange(n), np.arange(n), np.arange(n))
+    return data, flip
+
+
+def trainer(discriminator: Discriminator, **kwargs) -> RewardTrainer:
+    g = torch.Generator().manual_seed(0)
+    model = RewardEnsemble(3, 1, hidden_dim=32, generator=g)
+    return RewardTrainer(model, discriminator, g, batch_size=32, **kwargs)
+
+
+def test_ensemble_shapes_and_member_specific_inputs():
+    model = RewardEnsemble(4, 2, ensemble_size=3, hidden_dim=16, generator=torch.Generator().manual_seed(0))
+    assert model(torch.zeros(7, 4), torch.zeros(7, 2)).shape == (3, 7)
+    assert model.forward_each(torch.zeros(3, 5, 10, 4), torch.zeros(3, 5, 10, 2)).shape == (3, 5, 10)
+    out = model(torch.randn(11, 4), torch.randn(11, 2))
+    assert (out.abs() < 1).all()  # tanh output
+
+
+def test_initialisation_comes_from_the_generator():
+    a = RewardEnsemble(4, 2, generator=torch.Generator().manual_seed(3))
+    torch.manual_seed(0)
+    b = RewardEnsemble(4, 2, generator=torch.Generator().manual_seed(3))
+    assert all(torch.equal(x, y) for x, y in zip(a.parameters(), b.parameters(), strict=True))
+    assert not torch.equal(a.members[0][0].weight, a.members[1][0].weight)  # members differ
+
+
+def test_predict_rewards_does_not_depend_on_the_chunk():
+    model = RewardEnsemble(4, 2, hidden_dim=16, generator=torch.Generator().manual_seed(0))
+    obs, act = np.random.default_rng(0).normal(size=(2, 100, 4)).astype(np.float32)[:, :, :4]
+    act = act[:, :2]
+    whole = model.predict_rewards(obs, act, chunk=1000)
+    np.testing.assert_allclose(model.predict_rewards(obs, act, chunk=7), whole, rtol=1e-6)
+    expected = model(torch.from_numpy(obs), torch.from_numpy(act)).mean(0).detach().numpy()
+    np.testing.assert_allclose(whole, expected, rtol=1e-6)
+
+
+def test_pebble_training_learns_a_clean_problem():
+    data, _ = synthetic(256)
+    t = trainer(Discriminator(use_lower=False, use_upper=False), max_epochs=30, min_epochs=1)
+    stats = t.train_session(data)
+    assert stats.accuracy > 0.9 and stats.used.all() and not stats.flipped.any()
+    assert t.epochs == stats.epochs
+
+
+def test_rime_discriminator_keeps_mostly_clean_samples():
+    data, flip = synthetic(400, noise=0.3, seed=1)
+    t = trainer(Discriminator(), max_epochs=40, min_epochs=40)
+    stats = t.train_session(data)
+    trusted = stats.used & ~stats.flipped
+    assert (~flip[trusted]).mean() > (~flip).mean() + 0.1  # trusted set is cleaner than the data
+    if stats.flipped.any():
+        assert flip[stats.flipped].mean() > 0.5  # flips mostly undo mistakes
+
+
+def test_skipped_labels_are_never_stored():
+    data = PreferenceDataset(2, 1, 1)
+    seg = np.zeros((3, 2, 1), np.float32)
+    labels, ids = np.array([np.nan, 1.0, np.nan], np.float32), np.arange(3)
+    added = data.add(seg, seg, seg, seg, labels, ids, ids, ids)
+    assert added == 1 and data.query_ids.tolist() == [1]
+
+
+def test_equal_labels_train_with_soft_targets_and_are_never_flipped():
+    data, _ = synthetic(64)
+    labels = data.labels
+    labels[:16] = 0.5
+    t = trainer(Discriminator(tau_upper=1e-3), max_epochs=3, min_epochs=3)  # flip nearly everything
+    stats = t.train_session(data)
+    assert not stats.flipped[:16].any()
+    assert np.isfinite(stats.loss)
+
+
+@pytest.mark.parametrize("loss", ["mae", "tce", "label_smoothing"])
+def test_robust_losses_train(loss):
+    data, _ = synthetic(128)
+    stats = trainer(Discriminator(use_lower=False, use_upper=False), loss=loss, max_epochs=20,
+                    min_epochs=20).train_session(data)  # fmt: skip
+    assert stats.accuracy > 0.75
+
+
+def test_adt_drops_the_scheduled_fraction():
+    data, _ = synthetic(100)
+    off = Discriminator(use_lower=False, use_upper=False)
+    t = trainer(off, adt=True, adt_drop_rate=0.1, adt_drop_max=0.3, max_epochs=5, min_epochs=5)
+    stats = t.train_session(data)
+    assert stats.drop == pytest.approx(0.3)
+    assert 0.6 <= stats.used.mean() <= 0.75
+
+
+def test_stopping_rule_respects_min_and_max_epochs():
+    data, _ = synthetic(64)
+    t = trainer(
+        Discriminator(use_lower=False, use_upper=False), stop_accuracy=0.0, min_epochs=4, max_epochs=10
+    )
+    assert t.train_session(data).epochs == 4
+    t = trainer(
+        Discriminator(use_lower=False, use_upper=False), stop_accuracy=1.0, min_epochs=1, max_epochs=3
+    )
+    assert t.train_session(data).epochs == 3
+
+
+def test_warm_start_regresses_the_target():
+    g = torch.Generator().manual_seed(0)
+    t = RewardTrainer(
+        RewardEnsemble(3, 1, hidden_dim=32, generator=g), Discriminator(), g, learning_rate=1e-2
+    )
+    obs, act = torch.randn(256, 3), torch.zeros(256, 1)
+    target = torch.tanh(obs[:, 0]) * 0.8
+    first = t.warm_start_step(obs, act, target)
+    for _ in range(200):
+        last = t.warm_start_step(obs, act, target)
+    assert last < 0.1 * first
+
+
+def test_trainer_state_round_trip():
+    data, _ = synthetic(64)
+    a = trainer(Discriminator(), max_epochs=2, min_epochs=2)
+    a.train_session(data)
+    b = trainer(Discriminator(), max_epochs=2, min_epochs=2)
+    b.load_state_dict(copy.deepcopy(a.state_dict()))  # as if through a file: no shared tensors
+    assert b.epochs == a.epochs and b.discriminator.rho == a.discriminator.rho
+    sa, sb = a.train_session(data), b.train_session(data)
+    assert sa.loss == pytest.approx(sb.loss)
+
+
+def test_reset_critic_reinitialises_from_the_generator():
+    from gymnasium import spaces
+
+    from rime_agent.sac import make_sac, reset_critic
+
+    box = spaces.Box(-1, 1, (3,), np.float32)
+    model = make_sac(box, box, net_arch=(16,), learning_rate=1e-3, batch_size=4, buffer_size=10,
+                     learning_starts=0, seed=0, buffer_seed=0)  # fmt: skip
+    with torch.no_grad():
+        for p in model.critic.parameters():
+            p.add_(1.0)
+    reset_critic(model, torch.Generator().manual_seed(5))
+    first = [p.clone() for p in model.critic.parameters()]
+    reset_critic(model, torch.Generator().manual_seed(5))
+    assert all(torch.equal(a, b) for a, b in zip(first, model.critic.parameters(), strict=True))
+    assert all(
+        torch.equal(a, b)
+        for a, b in zip(model.critic.parameters(), model.critic_target.parameters(), strict=True)
+    )
+    assert model.critic.optimizer.state == {} or not model.critic.optimizer.state
+    assert all(p.abs().max() < 1.0 for p in model.critic.parameters())

@@ -1,0 +1,119 @@
+"""Short training runs of every variant, the run directory's outputs, save/load, seeding."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from rime_helpers import FAST_ENV, QUIET, tiny_config
+
+from rime_agent import ALGORITHMS, RIME, RIMEConfig
+
+
+@pytest.mark.parametrize("algo", list(ALGORITHMS))
+def test_every_variant_trains_and_spends_its_budget(algo, tmp_path):
+    agent = RIME(FAST_ENV, tiny_config(algo), seed=0, run_dir=tmp_path).learn()
+    assert agent.step == 700 and agent.sessions == 3
+    assert agent.pbrl.feedback_used == agent.feedback_asked == 30
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["algo"] == algo and summary["feedback_used"] == 30 and summary["final_eval"] is not None
+    sessions = (tmp_path / "sessions.csv").read_text().splitlines()
+    assert len(sessions) == 1 + 3
+
+
+def test_warm_start_trains_the_reward_model_during_pretraining_and_pebble_resets_the_critic(tmp_path):
+    def after_pretraining(algo: str) -> tuple[RIME, RIME]:
+        cfg = tiny_config(algo, feedback__total=0)
+        fresh = RIME(FAST_ENV, cfg, seed=0, run_dir=tmp_path / f"{algo}-0")
+        trained = RIME(FAST_ENV, cfg, seed=0, run_dir=tmp_path / algo).learn(total_steps=300)
+        return fresh, trained
+
+    fresh, rime = after_pretraining("rime")
+    changed = [
+        not torch.equal(a, b)
+        for a, b in zip(fresh.reward_model.parameters(), rime.reward_model.parameters(), strict=True)
+    ]
+    assert all(changed)
+    assert rime.timers.totals["warm_start"] > 0
+
+    fresh, pebble = after_pretraining("pebble")
+    same = [
+        torch.equal(a, b)
+        for a, b in zip(fresh.reward_model.parameters(), pebble.reward_model.parameters(), strict=True)
+    ]
+    assert all(same)  # no warm start
+
+    # PEBBLE's critic optimiser was rebuilt at step 300 (one update since); RIME's kept its 200 steps
+    def adam_steps(agent: RIME) -> int:
+        return int(next(iter(agent.model.critic.optimizer.state.values()))["step"])
+
+    assert adam_steps(pebble) == 1 and adam_steps(rime) == 200
+
+
+def test_queried_segments_are_the_agents_own_transitions(tmp_path):
+    agent = RIME(FAST_ENV, tiny_config(), seed=0, run_dir=tmp_path).learn(total_steps=400)
+    data = agent.data
+    for i in range(0, len(data), 7):
+        start = int(data.column("starts0")[i])
+        segment = agent.pbrl.segment(start)
+        np.testing.assert_array_equal(segment.observations, data.column("obs0")[i])
+        np.testing.assert_allclose(segment.actions, data.column("act0")[i], atol=1e-6)  # [-1, 1] rescaling
+
+
+def test_smoke_preset_writes_the_whole_run_directory(tmp_path):
+    cfg = RIMEConfig.preset("smoke").override({"run.progress_bar": False})
+    agent = RIME(FAST_ENV, cfg, seed=0, run_dir=tmp_path).learn()
+    names = ["config.json", "metrics.csv", "evaluations.csv", "sessions.csv", "summary.json", "curve.png"]
+    names += ["model.pt", "checkpoint/state.pt", "checkpoint/env.npz", "checkpoint/buffer.npz"]
+    for name in names:
+        assert (tmp_path / name).exists(), name
+    assert any((tmp_path / "tb").iterdir())
+    header = (tmp_path / "sessions.csv").read_text().splitlines()[0].split(",")
+    columns = ["tau_lower", "rho", "trusted_frac", "flipped_frac", "rational_agreement"]
+    for column in [*columns, "trust_precision", "trust_recall", "flip_accuracy"]:
+        assert column in header
+    evaluations = (tmp_path / "evaluations.csv").read_text().splitlines()
+    assert [row.split(",")[0] for row in evaluations[1:]] == ["1000", "2000"]
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["seed"] == 0 and config["config"]["feedback"]["total"] == 60
+    assert agent.pbrl.feedback_used == 60
+
+
+def test_save_and_load_give_the_same_policy_and_reward_model(tmp_path):
+    agent = RIME(FAST_ENV, tiny_config(), seed=0, run_dir=tmp_path).learn(total_steps=350)
+    agent.save(tmp_path / "agent.pt")
+    loaded = RIME.load(tmp_path / "agent.pt")
+    obs = np.random.default_rng(0).normal(size=(5, 10)).astype(np.float32)
+    for o in obs:
+        np.testing.assert_allclose(loaded.predict(o), agent.predict(o), rtol=1e-6)
+    np.testing.assert_allclose(
+        loaded.reward_model.predict_rewards(obs, obs[:, :2]),
+        agent.reward_model.predict_rewards(obs, obs[:, :2]),
+    )
+    assert loaded.config == agent.config
+
+
+def test_seed_zero_stays_zero_and_runs_repeat(tmp_path):
+    cfg = tiny_config(run__total_steps=400, **{"run.eval_every": 0})
+    a = RIME(FAST_ENV, cfg, seed=0, run_dir=tmp_path / "a").learn()
+    b = RIME(FAST_ENV, cfg, seed=0, run_dir=tmp_path / "b").learn()
+    c = RIME(FAST_ENV, cfg, seed=42, run_dir=tmp_path / "c").learn()
+    assert a.seed == 0 and a.model.seed == 0
+    log_a, log_b, log_c = (x.pbrl.feedback_log() for x in (a, b, c))
+    np.testing.assert_array_equal(log_a.starts0, log_b.starts0)
+    np.testing.assert_array_equal(log_a.labels, log_b.labels)
+    assert not np.array_equal(log_a.starts0, log_c.starts0)  # seed 0 is not silently another seed
+
+
+def test_bad_seed_is_refused():
+    with pytest.raises(ValueError, match="seed must be a non-negative int, got -1"):
+        RIME(FAST_ENV, tiny_config(), seed=-1)
+
+
+def test_a_non_pbrl_env_is_refused():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="RIME needs a PbRL/... env"):
+        RIME(gym.make("Pendulum-v1"), RIMEConfig.preset("smoke").override(QUIET))
