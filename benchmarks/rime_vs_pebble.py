@@ -55,6 +55,12 @@ def as_float(value: str) -> float:
     return float(value) if value not in ("", None) else math.nan
 
 
+def finite_mean(values: list[float]) -> float:
+    """The mean of the finite values (NaN if there are none, e.g. PEBBLE's flip accuracy)."""
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
+
+
 def collect(runs: Path) -> dict[str, list[dict[str, Any]]]:
     """Every finished run under ``runs``, grouped by algorithm."""
     by_algo: dict[str, list[dict[str, Any]]] = {}
@@ -82,8 +88,7 @@ def aggregate(by_algo: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         finals = np.array([r["summary"]["final_eval"] for r in runs], dtype=float)
         mean, std = mean_and_std(finals)
         diagnostics = {
-            key: float(np.nanmean([r["last_session"].get(key, math.nan) for r in runs]))
-            for key in DIAGNOSTICS
+            key: finite_mean([r["last_session"].get(key, math.nan) for r in runs]) for key in DIAGNOSTICS
         }
         out[algo] = {
             "seeds": [r["summary"]["seed"] for r in runs],
@@ -110,7 +115,7 @@ def plot(by_algo: dict[str, list[dict[str, Any]]], path: Path, title: str) -> No
         steps = sorted(set.intersection(*[{s for s, _ in r["curve"]} for r in runs]))
         values = np.array([[dict(r["curve"])[s] for s in steps] for r in runs])
         mean, std = values.mean(axis=0), values.std(axis=0)
-        ax.plot(steps, mean, label=f"{algo} ({len(runs)} seeds)")
+        ax.plot(steps, mean, label=f"{algo} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
         ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
     ax.set_xlabel("env steps")
     ax.set_ylabel("eval return (10 deterministic episodes)")
