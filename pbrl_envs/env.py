@@ -122,7 +122,6 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._history = History(history_capacity, self.observation_space.shape[0], self.action_space.shape[0])
         self.pending_call: tuple[str, tuple[Any, ...]] | None = None
         """A method call queued by :func:`pbrl_envs.call_each` for vector envs."""
-        self._run_started = False
         self._start_run(teacher_seed_from=None)
 
     # ----------------------------------------------------------------------------------------- runs
@@ -163,7 +162,6 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
                     stacklevel=2,
                 )
             self._start_run(teacher_seed_from=seed)
-        self._run_started = True
         self._observation = self._sim.reset(seed)
         self._episode += 1
         self._episode_return = 0.0
@@ -384,7 +382,6 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         for i, (a, b) in enumerate(zip(log.starts0.tolist(), log.starts1.tolist(), strict=True)):
             self._answered.setdefault((min(a, b), max(a, b)), i)
         self._sim.set_rng_state(str(state["sim_rng"]))
-        self._run_started = True
 
     def save_state(self, path: str) -> None:
         """Write :meth:`state_dict` to an ``.npz`` file (no pickle)."""
