@@ -1,7 +1,9 @@
 """What RIME costs on top of plain SAC: wall-clock ratio of a RIME run to SB3 SAC on the true reward.
 
 Both runs use the same preset's SAC (networks, batch, learning rate, seed steps) and the same number of
-steps, in one process, one after the other; evaluation and checkpoints are off in both. SAC is trained
+steps, one after the other in one process, or with ``--parallel`` at the same time in two processes (one
+core each: both see the same machine load, which halves the wall-clock of the full-size measurement);
+evaluation and checkpoints are off in both. SAC is trained
 with SB3's own ``learn`` on ``gym.make(id, reveal_reward=True)`` (the true reward, not PbRL). RIME's time
 is broken down into its parts (k-NN entropy, warm start, reward training, relabelling, queries, SAC).
 
@@ -10,6 +12,7 @@ steps and the label budget; sessions stay ``feedback.per_session`` labels), so t
 happens; the ratio of such a short run is an indication only: pre-training weighs more in it.
 
     python benchmarks/agent_overhead.py --steps 120000            # the cpu preset's full run (~1.5 h)
+    python benchmarks/agent_overhead.py --steps 120000 --parallel --threads 1   # the same, ~50 min, 2 cores
     python benchmarks/agent_overhead.py --steps 4000 --out benchmarks/results/agent_overhead.json
 """
 
@@ -17,8 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
@@ -63,8 +68,10 @@ def time_rime(env_id: str, config: RIMEConfig, seed: int) -> tuple[float, RIME]:
         return time.perf_counter() - start, agent
 
 
-def time_sac(env_id: str, config: RIMEConfig, seed: int) -> float:
+def time_sac(env_id: str, config: RIMEConfig, seed: int, threads: int | None = None) -> float:
     """Seconds of SB3 ``SAC.learn`` on the true reward with the RIME config's SAC settings."""
+    if threads:
+        torch.set_num_threads(threads)
     sac = config.sac
     model = SAC(
         "MlpPolicy",
@@ -95,14 +102,21 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=120_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    parser.add_argument("--parallel", action="store_true", help="run SAC in a second process meanwhile")
     parser.add_argument("--out", type=Path, default=None, help="also write the results as JSON")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
 
     config = scaled_config(args.env, args.preset, args.algo, args.steps)
-    rime_seconds, agent = time_rime(args.env, config, args.seed)
-    sac_seconds = time_sac(args.env, agent.config, args.seed)
+    if args.parallel:
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            sac_future = pool.submit(time_sac, args.env, config, args.seed, args.threads)
+            rime_seconds, agent = time_rime(args.env, config, args.seed)
+            sac_seconds = sac_future.result()
+    else:
+        rime_seconds, agent = time_rime(args.env, config, args.seed)
+        sac_seconds = time_sac(args.env, agent.config, args.seed)
     parts = time_parts(agent.timers.state_dict())
     parts["loop_and_other"] = rime_seconds - sum(parts.values())
 
@@ -110,7 +124,7 @@ def main() -> None:
     print(
         f"  schedule: seed {config.pretrain.seed_steps} + pre-training {config.pretrain.unsupervised_steps} "
         f"steps, {agent.sessions} sessions, {agent.pbrl.feedback_used} labels, torch threads "
-        f"{torch.get_num_threads()}"
+        f"{torch.get_num_threads()}, {'in parallel' if args.parallel else 'one after the other'}"
     )
     print(f"  SB3 SAC   {sac_seconds:8.1f} s")
     print(f"  {args.algo:<9} {rime_seconds:8.1f} s   ratio {rime_seconds / sac_seconds:.3f} (target <= 1.25)")
@@ -120,7 +134,7 @@ def main() -> None:
     if args.out is not None:
         result = {
             "env": args.env, "preset": args.preset, "algo": args.algo, "steps": args.steps, "seed": args.seed,
-            "threads": torch.get_num_threads(), "sac_seconds": sac_seconds, "rime_seconds": rime_seconds,
+            "threads": torch.get_num_threads(), "parallel": args.parallel, "sac_seconds": sac_seconds, "rime_seconds": rime_seconds,
             "ratio": rime_seconds / sac_seconds, "parts_seconds": parts, "sessions": agent.sessions,
             "labels": agent.pbrl.feedback_used,
         }  # fmt: skip

@@ -16,7 +16,9 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from pbrl_envs import teachers
+from pbrl_envs.benchmark.algorithm import AlgorithmConfig, PbRLAlgorithm
 from pbrl_envs.env import PbRLEnv
+from pbrl_envs.evaluation import Evaluator
 from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import Segment
 from pbrl_envs.protocol import Protocol, protocol_for
@@ -28,13 +30,16 @@ from pbrl_envs.vector import call_each, query_each
 __version__ = "0.1.0"
 
 __all__ = [
+    "AlgorithmConfig",
     "ENV_VERSION",
     "PAPER_TASKS",
     "PAPER_TEACHER_GRID",
+    "Evaluator",
     "Feedback",
     "FeedbackBudgetExceeded",
     "FeedbackLog",
     "Labels",
+    "PbRLAlgorithm",
     "PbRLEnv",
     "Protocol",
     "ScriptedTeacher",

@@ -36,11 +36,10 @@ import torch
 from stable_baselines3.common.utils import get_device
 from tqdm.auto import tqdm
 
-from pbrl_envs import PbRLEnv, Protocol, TeacherConfig
+from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig
 from rime_agent.config import RIMEConfig
 from rime_agent.denoise import Discriminator
 from rime_agent.diagnostics import session_diagnostics
-from rime_agent.evaluation import Evaluator
 from rime_agent.intrinsic import StateEntropyReward
 from rime_agent.persistence import load_checkpoint, load_model_file, save_checkpoint, save_model_file
 from rime_agent.preferences import PreferenceDataset
@@ -177,6 +176,15 @@ class RIME:
         bar.close()
         self._finish(run)
         return self
+
+    def config_dict(self) -> dict[str, Any]:
+        """The resolved config, JSON-ready (the benchmark runner records it)."""
+        return self.config.to_dict()
+
+    def diagnostics(self) -> dict[str, Any]:
+        """The per-session rows of ``sessions.csv`` (denoising diagnostics), as numbers where they are."""
+        rows = self.run.sessions.rows() if self.run is not None else []
+        return {"sessions": [{k: _number(v) for k, v in row.items()} for row in rows]}
 
     def save(self, path: str | Path) -> None:
         """Save the trained agent (config, policy, critics, reward model) to one file for :meth:`load`."""
@@ -380,6 +388,16 @@ class RIME:
         run.write_json("summary.json", _summary(self, final))
         run.plot_curve(f"{self.config.algo} on {self.env_id} (seed {self.seed})", self.pbrl.protocol.metric)
         run.close()
+
+
+def _number(text: str) -> float | str | None:
+    """A CSV cell as a float where it is one (empty: ``None``)."""
+    if text == "":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 def _summary(agent: RIME, final: float | None) -> dict[str, Any]:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
+from pbrl_envs import AlgorithmConfig
+
 if TYPE_CHECKING:
     import gymnasium as gym
 
@@ -81,16 +83,38 @@ ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({a.name: a for a in _TABL
 
 
 def _factory(name: str) -> Callable[..., RIME]:
-    def make(env: str | gym.Env, config: RIMEConfig | None = None, seed: int = 0, **kwargs: Any) -> RIME:
+    def make(
+        env: str | gym.Env, seed: int = 0, config: RIMEConfig | AlgorithmConfig | None = None, **kwargs: Any
+    ) -> RIME:
         from rime_agent.agent import RIME
         from rime_agent.config import RIMEConfig
 
-        base = config if config is not None else RIMEConfig.preset("cpu")
-        return RIME(env, base.with_algo(name), seed=seed, **kwargs)
+        if isinstance(config, AlgorithmConfig):
+            kwargs.setdefault("run_dir", config.work_dir)
+            rime_config = RIMEConfig.preset(config.preset, name).override(
+                {**_runner_settings(config), **config.overrides}
+            )
+        else:
+            rime_config = (config if config is not None else RIMEConfig.preset("cpu")).with_algo(name)
+        return RIME(env, rime_config, seed=seed, **kwargs)
 
     make.__name__ = name.replace("-", "_")
-    make.__doc__ = f"Build the ``{name}`` agent: {ALGORITHMS[name].description}."
+    make.__doc__ = f"""Build the ``{name}`` agent: {ALGORITHMS[name].description}.
+
+    ``config`` is a :class:`RIMEConfig` (default: the ``cpu`` preset), or the benchmark runner's
+    :class:`pbrl_envs.AlgorithmConfig`: then its preset, with the run length, threads and device it gives
+    and its ``overrides`` (dotted ``section.field`` keys); RIME's own evaluation and periodic checkpoints
+    are off (the runner evaluates), and the run directory is the runner's ``work_dir``.
+    """
     return make
+
+
+def _runner_settings(config: AlgorithmConfig) -> dict[str, Any]:
+    """The RIMEConfig fields that an :class:`AlgorithmConfig` from the benchmark runner decides."""
+    return {
+        "run.total_steps": config.total_steps, "run.threads": config.threads, "run.device": config.device,
+        "run.eval_every": 0, "run.checkpoint_every": 0, "run.progress_bar": False, "run.tensorboard": False,
+    }  # fmt: skip
 
 
 rime = _factory("rime")

@@ -170,6 +170,7 @@ def test_entry_points_build_each_variant():
     tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
     pyproject = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())
     group = pyproject["project"]["entry-points"]["pbrl_envs.algorithms"]
+    group = {name: target for name, target in group.items() if target.startswith("rime_agent.")}
     assert set(group) == set(ALGORITHMS)
     assert pyproject["project"]["scripts"]["rime-train"] == "rime_agent.cli:main"
     for name, target in group.items():
@@ -177,5 +178,5 @@ def test_entry_points_build_each_variant():
         factory = getattr(importlib.import_module(module), attr)
         assert name in factory.__doc__
     module, attr = group["pebble-tce"].split(":")
-    agent = getattr(importlib.import_module(module), attr)(FAST_ENV, RIMEConfig.preset("smoke"), seed=3)
+    agent = getattr(importlib.import_module(module), attr)(FAST_ENV, 3, RIMEConfig.preset("smoke"))
     assert agent.config.algo == "pebble-tce" and agent.config.reward.loss == "tce" and agent.seed == 3

@@ -22,7 +22,7 @@ class Evaluator:
 
     Example:
         >>> import gymnasium as gym, numpy as np, pbrl_envs
-        >>> from rime_agent.evaluation import Evaluator
+        >>> from pbrl_envs import Evaluator
         >>> env = gym.make("PbRL/Reacher-oracle-v0", feedback_budget=0)
         >>> ev = Evaluator(env, "return", seed=0)
         >>> value = ev.evaluate(lambda obs: np.zeros(2, np.float32), episodes=2)

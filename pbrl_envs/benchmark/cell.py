@@ -1,0 +1,278 @@
+"""One cell of a sweep: one algorithm on one env with one seed, trained, evaluated and recorded.
+
+Every algorithm of a sweep meets the same env (id, teacher, budget), the same evaluation env seeds and the
+same schedule: the env is made here, the evaluation runs here (see :mod:`pbrl_envs.benchmark.schedule`),
+and the result record is written here, atomically, the moment the cell ends.
+
+Example:
+    >>> import tempfile
+    >>> from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell
+    >>> plan = RunPlan(preset="smoke", steps=300, eval_every=150, eval_episodes=1)
+    >>> record = run_cell(Cell("sac", "PbRL/Reacher-oracle-v0", 0), plan, tempfile.mkdtemp())
+    >>> record["pbrl"], [point["step"] for point in record["curve"]], record["feedback_used"]
+    (False, [0, 150, 300], 0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+import traceback
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, reveals_reward
+from pbrl_envs.benchmark.registry import load_algorithm
+from pbrl_envs.benchmark.schedule import EvaluationSchedule
+from pbrl_envs.evaluation import Evaluator
+
+PRESET_SCHEDULES: Mapping[str, tuple[int | None, int | None, int | None]] = {
+    "smoke": (2000, 1000, 2),
+    "demo": (15_000, 5000, 5),
+    "cpu": (120_000, None, None),
+    "paper": (None, None, None),
+}
+"""Each preset's (steps, eval_every, eval_episodes); ``None``: the env's protocol value."""
+
+PACKAGES = (
+    "pbrl-envs", "gymnasium", "mujoco", "dm-control", "metaworld", "shimmy", "gymnasium-robotics",
+    "stable-baselines3", "torch", "numpy",
+)  # fmt: skip
+"""Packages whose versions every record holds."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of a sweep.
+
+    Attributes:
+        algo: A registered algorithm name or ``module:attr``.
+        env_id: A ``PbRL/...`` id.
+        seed: The run's seed (the algorithm's seed, and the root of the evaluation env's seed).
+    """
+
+    algo: str
+    env_id: str
+    seed: int
+
+    @property
+    def key(self) -> str:
+        """The cell's folder name: ``{algo}__{env id with / as _}__seed{seed}``."""
+        algo = self.algo.replace(":", "-").replace("/", "_")
+        return f"{algo}__{self.env_id.replace('/', '_')}__seed{self.seed}"
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """What every cell of a sweep shares.
+
+    Attributes:
+        preset: The size preset passed to each algorithm; it also sets steps and evaluation (see
+            :data:`PRESET_SCHEDULES`) unless they are given.
+        steps: Env steps per run (``None``: the preset's).
+        eval_every: Training steps between evaluations (``None``: the preset's, else the env protocol's).
+        eval_episodes: Deterministic episodes per evaluation (``None``: likewise).
+        overrides: Per-algorithm settings, ``{algo: {key: value}}``, passed as ``AlgorithmConfig.overrides``.
+        env_kwargs: Extra ``gym.make`` keyword arguments of every env (e.g. ``segment_length``).
+        threads: Torch threads per cell.
+        device: Torch device per cell.
+    """
+
+    preset: str = "cpu"
+    steps: int | None = None
+    eval_every: int | None = None
+    eval_episodes: int | None = None
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    threads: int | None = 1
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESET_SCHEDULES:
+            raise ValueError(f"unknown preset {self.preset!r}; allowed: {', '.join(PRESET_SCHEDULES)}")
+        for name in ("steps", "eval_every", "eval_episodes", "threads"):
+            value = getattr(self, name)
+            if value is not None and (
+                not isinstance(value, int) or value < (0 if name == "eval_every" else 1)
+            ):
+                raise ValueError(f"{name} must be a positive int or None, got {value!r}")
+
+    def schedule(self, protocol: Any) -> tuple[int, int, int]:
+        """``(steps, eval_every, eval_episodes)`` for an env with ``protocol``."""
+        steps, every, episodes = PRESET_SCHEDULES[self.preset]
+        return (
+            self.steps or steps or protocol.total_steps,
+            self.eval_every if self.eval_every is not None else every or protocol.eval_every,
+            self.eval_episodes or episodes or protocol.eval_episodes,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return json.loads(json.dumps(dataclasses.asdict(self), default=dict))
+
+
+def eval_seed(seed: int) -> int:
+    """The evaluation env's seed for a cell seed: the same for every algorithm, distinct from ``seed``."""
+    return int(np.random.SeedSequence([seed, 0x5EED]).generate_state(1)[0])
+
+
+def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str, Any]:
+    """Train and evaluate ``cell``; write and return its result record (``cell_dir/record.json``).
+
+    The evaluation runs at step 0, every ``eval_every`` training steps and at the end (if the last step
+    is not already a multiple), each time ``eval_episodes`` deterministic episodes on a separate env
+    made with ``feedback_budget=0``.
+    """
+    started, wall = _now(), time.perf_counter()
+    cell_dir = Path(cell_dir)
+    cell_dir.mkdir(parents=True, exist_ok=True)
+    factory = load_algorithm(cell.algo)
+    true_reward = reveals_reward(factory)
+    train_env = gym.make(cell.env_id, **plan.env_kwargs, **({"reveal_reward": True} if true_reward else {}))
+    pbrl = train_env.unwrapped
+    steps, every, episodes = plan.schedule(pbrl.protocol)
+    evaluator = Evaluator(
+        gym.make(cell.env_id, **plan.env_kwargs, feedback_budget=0),
+        pbrl.protocol.metric,
+        eval_seed(cell.seed),
+    )
+    env = EvaluationSchedule(train_env, evaluator, every, episodes)
+    config = AlgorithmConfig(
+        total_steps=steps, preset=plan.preset, overrides=dict(plan.overrides.get(cell.algo, {})),
+        work_dir=str(cell_dir / "work"), threads=plan.threads, device=plan.device,
+    )  # fmt: skip
+    agent = factory(env, cell.seed, config)
+    env.attach(lambda obs: agent.predict(obs, deterministic=True))
+    env.evaluate_now()
+    agent.learn(steps)
+    if env.curve[-1][0] != env.steps:
+        env.evaluate_now()
+    protocol = dataclasses.replace(pbrl.protocol, total_steps=steps, eval_every=every, eval_episodes=episodes)
+    record = {
+        "cell": dataclasses.asdict(cell),
+        "status": "finished",
+        "pbrl": not true_reward,
+        "metric": pbrl.protocol.metric,
+        "final": env.curve[-1][1],
+        "curve": [{"step": s, "value": v} for s, v in env.curve],
+        "steps": env.steps,
+        "feedback_used": int(pbrl.feedback_used),
+        "feedback_budget": int(pbrl.feedback_used + pbrl.feedback_left),
+        "task": pbrl.task.name,
+        "suite": pbrl.task.source,
+        "episode_length": int(pbrl.episode_length),
+        "teacher": pbrl.teacher_config.name,
+        "eps_mistake": float(pbrl.teacher_config.eps_mistake),
+        "plan": plan.to_dict(),
+        "algorithm_config": dataclasses.asdict(config),
+        "resolved_config": optional_report(agent, "config_dict"),
+        "protocol": dataclasses.asdict(protocol),
+        "diagnostics": optional_report(agent, "diagnostics"),
+        "seconds": {"total": time.perf_counter() - wall, "eval": env.eval_seconds},
+        "started": started,
+        "finished": _now(),
+        "environment": provenance(),
+    }
+    for e in (train_env, evaluator.env):
+        e.close()
+    write_json(cell_dir / "record.json", record)
+    return record
+
+
+def run_cell_safely(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str, Any]:
+    """:func:`run_cell`, but a crash becomes ``cell_dir/error.json`` (returned) instead of an exception."""
+    cell_dir = Path(cell_dir)
+    marker = cell_dir / "running.json"
+    try:
+        cell_dir.mkdir(parents=True, exist_ok=True)
+        write_json(marker, {"pid": os.getpid(), "host": platform.node(), "started": _now()})
+        if plan.threads:
+            import torch
+
+            torch.set_num_threads(plan.threads)
+        record = run_cell(cell, plan, cell_dir)
+        (cell_dir / "error.json").unlink(missing_ok=True)
+        return record
+    except Exception as error:  # noqa: BLE001  (any crash of third-party code is recorded, not raised)
+        failure = {
+            "cell": dataclasses.asdict(cell), "status": "failed", "error": f"{type(error).__name__}: {error}",
+            "traceback": traceback.format_exc(), "finished": _now(), "environment": provenance(),
+        }  # fmt: skip
+        write_json(cell_dir / "error.json", failure)
+        return failure
+    finally:
+        marker.unlink(missing_ok=True)
+
+
+def provenance() -> dict[str, Any]:
+    """Package versions, Python, platform and the git commit of the working tree (if it is one)."""
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = version(name)
+        except PackageNotFoundError:
+            versions[name] = None
+    return {
+        "versions": versions, "python": platform.python_version(), "platform": platform.platform(),
+        "host": platform.node(), **_git(),
+    }  # fmt: skip
+
+
+def _git() -> dict[str, Any]:
+    here = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
+            text=True, timeout=10, check=True,
+        ).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return {"git_commit": None, "git_dirty": None}
+    return {"git_commit": commit, "git_dirty": bool(dirty)}
+
+
+def write_json(path: Path, data: Mapping[str, Any]) -> None:
+    """Write ``data`` to ``path`` atomically (a temporary file, then a rename); NaN becomes null."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(_finite(data), indent=2, default=_json_default) + "\n")
+    os.replace(tmp, path)
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return _finite(value.item())
+    if isinstance(value, np.ndarray):
+        return _finite(value.tolist())
+    if dataclasses.is_dataclass(value):
+        return dataclasses.asdict(value)
+    if isinstance(value, Mapping):
+        return dict(value)
+    return str(value)
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")

@@ -1,0 +1,178 @@
+r"""``pbrl-bench``: run a sweep, see its state, write its report, list the algorithms.
+
+    pbrl-bench run --algos rime,pebble --envs PbRL/Walker-walk-mistake0.3-v0,PbRL/Hammer-mistake0.2-v0 \\
+        --seeds 0-4 --preset cpu --out results/DIR [--backend local|ray] [--ray-address ADDR]
+    pbrl-bench run --sweep benchmarks/sweeps/walker_cpu.toml      # the same, from a TOML file
+    pbrl-bench status results/DIR
+    pbrl-bench report results/DIR
+    pbrl-bench list
+
+A sweep file holds the same keys as the ``run`` options (``algos``, ``envs``, ``seeds``, ``preset``,
+``steps``, ``eval_every``, ``eval_episodes``, ``out``, ``backend``, ``workers``, ``threads``, ``device``,
+``ray_address``, ``cpus_per_cell``, ``gpus_per_cell``), plus the tables ``[env_kwargs]`` and
+``[overrides.ALGO]``; options given on the command line win over the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from pbrl_envs.benchmark.cell import PRESET_SCHEDULES, RunPlan
+from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds
+
+_RUN_KEYS = {
+    "algos", "envs", "seeds", "preset", "steps", "eval_every", "eval_episodes", "out", "backend", "workers",
+    "threads", "device", "ray_address", "cpus_per_cell", "gpus_per_cell", "env_kwargs", "overrides",
+}  # fmt: skip
+
+
+def _csv(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def _value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pbrl-bench", description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="run (or resume) a sweep")
+    run.add_argument("--sweep", type=Path, help="a TOML sweep file")
+    run.add_argument("--algos", type=_csv, help="comma-separated algorithm names or module:attr")
+    run.add_argument("--envs", type=_csv, help="comma-separated PbRL/... ids")
+    run.add_argument("--seeds", help="e.g. 0-4 or 0,2,7")
+    run.add_argument("--preset", choices=list(PRESET_SCHEDULES), help="size preset (default cpu)")
+    run.add_argument("--steps", type=int, help="env steps per run (default: the preset's)")
+    run.add_argument("--eval-every", type=int, help="training steps between evaluations")
+    run.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
+    run.add_argument("--out", type=Path, help="the sweep's folder")
+    run.add_argument("--backend", choices=BACKENDS, help="local (default) or ray")
+    run.add_argument("--workers", type=int, help="parallel cells of the local backend")
+    run.add_argument("--threads", type=int, help="torch threads per cell (default 1)")
+    run.add_argument("--device", help="torch device per cell (default cpu)")
+    run.add_argument("--ray-address", help="the Ray cluster to join (default: a local Ray instance)")
+    run.add_argument("--cpus-per-cell", type=float, help="Ray num_cpus per cell (default 1)")
+    run.add_argument("--gpus-per-cell", type=float, help="Ray num_gpus per cell (default 0)")
+    run.add_argument(
+        "--set", action="append", default=[], metavar="ALGO:KEY=VALUE",
+        help="an algorithm setting, e.g. rime:reward.max_epochs=10 (VALUE is JSON or a string); repeatable",
+    )  # fmt: skip
+    run.add_argument("--retry-failed", action="store_true", help="rerun the cells that crashed last time")
+    run.add_argument("--quiet", action="store_true", help="no progress display")
+    status = commands.add_parser("status", help="finished / failed / pending cells of a sweep")
+    status.add_argument("out", type=Path)
+    report = commands.add_parser("report", help="write report.md and figures for a sweep")
+    report.add_argument("out", type=Path)
+    report.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    commands.add_parser("list", help="the registered algorithms")
+    return parser
+
+
+def _load_sweep_file(path: Path) -> dict[str, Any]:
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib  # type: ignore[no-redef]
+    data = tomllib.loads(path.read_text())
+    unknown = sorted(set(data) - _RUN_KEYS)
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {unknown}; allowed: {', '.join(sorted(_RUN_KEYS))}")
+    for key in ("algos", "envs"):
+        if isinstance(data.get(key), str):
+            data[key] = _csv(data[key])
+    return data
+
+
+def _settings(args: argparse.Namespace) -> dict[str, Any]:
+    settings = _load_sweep_file(args.sweep) if args.sweep else {}
+    for key in _RUN_KEYS - {"env_kwargs", "overrides"}:
+        value = getattr(args, key, None)
+        if value is not None:
+            settings[key] = value
+    overrides = {algo: dict(values) for algo, values in settings.get("overrides", {}).items()}
+    for item in args.set:
+        algo, colon, assignment = item.partition(":")
+        key, equals, value = assignment.partition("=")
+        if not (colon and equals and algo and key):
+            raise ValueError(f"bad --set {item!r}: use ALGO:KEY=VALUE, e.g. rime:reward.max_epochs=10")
+        overrides.setdefault(algo, {})[key] = _value(value)
+    settings["overrides"] = overrides
+    missing = [k for k in ("algos", "envs", "seeds", "out") if k not in settings]
+    if missing:
+        raise ValueError(f"missing {', '.join(missing)} (give them as options or in the --sweep file)")
+    stray = sorted(set(overrides) - set(settings["algos"]))
+    if stray:
+        raise ValueError(f"settings for {stray}, which are not among the algos {settings['algos']}")
+    return settings
+
+
+def _run(args: argparse.Namespace) -> int:
+    s = _settings(args)
+    plan = RunPlan(
+        preset=s.get("preset", "cpu"), steps=s.get("steps"), eval_every=s.get("eval_every"),
+        eval_episodes=s.get("eval_episodes"), overrides=s["overrides"], env_kwargs=s.get("env_kwargs", {}),
+        threads=s.get("threads", 1), device=s.get("device", "cpu"),
+    )  # fmt: skip
+    sweep = Sweep(s["algos"], s["envs"], parse_seeds(s["seeds"]), plan)
+    summary = sweep.run(
+        s["out"], backend=s.get("backend", "local"), workers=s.get("workers"), retry_failed=args.retry_failed,
+        ray_address=s.get("ray_address"), cpus_per_cell=s.get("cpus_per_cell", 1.0),
+        gpus_per_cell=s.get("gpus_per_cell", 0.0), progress=not args.quiet,
+    )  # fmt: skip
+    print(
+        f"{s['out']}: {summary.finished} finished, {summary.failed} failed, "
+        f"{summary.skipped} skipped (done before)"
+    )
+    for key, error in summary.errors.items():
+        print(f"  failed: {key}: {error}  (rerun with --retry-failed)")
+    return 1 if summary.errors else 0
+
+
+def _status(out: Path) -> int:
+    definition = json.loads((out / "sweep.json").read_text())
+    plan = RunPlan(**{**definition["plan"], "overrides": definition["plan"]["overrides"]})
+    sweep = Sweep(definition["algos"], definition["envs"], definition["seeds"], plan)
+    counts: dict[str, int] = {}
+    for cell in sweep.cells:
+        state = cell_state(out, cell)
+        counts[state] = counts.get(state, 0) + 1
+        print(f"{state:<9} {cell.key}")
+    print(", ".join(f"{n} {state}" for state, n in sorted(counts.items())))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``pbrl-bench`` console script."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        if args.command == "status":
+            return _status(args.out)
+        if args.command == "report":
+            from pbrl_envs.benchmark.report import write_report
+
+            path = write_report(args.out, seed=args.seed)
+            print(f"wrote {path}")
+            return 0
+        from pbrl_envs.benchmark.registry import available_algorithms
+
+        for name, target in available_algorithms().items():
+            print(f"{name:<16} {target}")
+        return 0
+    except (ValueError, FileNotFoundError) as error:
+        print(f"pbrl-bench: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

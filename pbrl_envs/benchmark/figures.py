@@ -1,0 +1,119 @@
+"""The report's figures: learning curves laid out like the paper's, and final performance against error rate.
+
+Both take the report's records grouped by ``(env id, algo)`` and write a PNG (matplotlib, Agg backend).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+Groups = Mapping[tuple[str, str], Sequence[Mapping[str, Any]]]
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _name(algo: str, runs: Sequence[Mapping[str, Any]]) -> str:
+    return f"{algo} (true reward, not PbRL)" if not runs[0]["pbrl"] else algo
+
+
+def _colours(algos: Sequence[str]) -> dict[str, Any]:
+    cmap = _pyplot().get_cmap("tab10")
+    return {a: cmap(i % 10) for i, a in enumerate(algos)}
+
+
+def plot_curves(groups: Groups, path: Path) -> None:
+    """Mean ± std of the evaluation curve over seeds: a row per task, a column per teacher."""
+    plt = _pyplot()
+    first = {env: runs[0] for (env, _), runs in groups.items()}
+    tasks = list(dict.fromkeys(r["task"] for r in first.values()))
+    teachers = sorted({r["teacher"] for r in first.values()}, key=lambda t: (_eps(first, t), t))
+    algos = list(dict.fromkeys(a for _, a in groups))
+    colours = _colours(algos)
+    fig, axes = plt.subplots(
+        len(tasks), len(teachers), figsize=(3.6 * len(teachers), 2.8 * len(tasks)), squeeze=False
+    )
+    for (_, algo), runs in groups.items():
+        r0 = runs[0]
+        ax = axes[tasks.index(r0["task"]), teachers.index(r0["teacher"])]
+        steps = np.array([p["step"] for p in r0["curve"]])
+        curves = [[p["value"] for p in r["curve"]] for r in runs if len(r["curve"]) == len(steps)]
+        values = np.array(curves, dtype=float)
+        mean, std = values.mean(axis=0), values.std(axis=0)
+        style = "--" if not r0["pbrl"] else "-"
+        ax.plot(steps, mean, style, color=colours[algo], label=_name(algo, runs))
+        ax.fill_between(steps, mean - std, mean + std, color=colours[algo], alpha=0.15)
+        ax.set_title(f"{r0['task']}, {r0['teacher']}", fontsize=9)
+        ax.set_xlabel("env steps", fontsize=8)
+        ax.set_ylabel("success rate (%)" if r0["metric"] == "success_rate" else "episode return", fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat:
+        if not ax.lines:
+            ax.set_visible(False)
+    handles, labels = _legend(axes)
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_final_vs_error_rate(groups: Groups, path: Path) -> None:
+    """Final performance (mean ± std over seeds) against the teacher's mistake rate, one panel per task."""
+    plt = _pyplot()
+    tasks = list(dict.fromkeys(runs[0]["task"] for runs in groups.values()))
+    algos = list(dict.fromkeys(a for _, a in groups))
+    colours = _colours(algos)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.2), squeeze=False)
+    for algo in algos:
+        for t, task in enumerate(tasks):
+            points = sorted(
+                (
+                    runs[0]["eps_mistake"],
+                    np.mean([r["final"] for r in runs]),
+                    np.std([r["final"] for r in runs]),
+                )
+                for (_, a), runs in groups.items()
+                if a == algo and runs[0]["task"] == task
+            )
+            if not points:
+                continue
+            eps, mean, std = map(np.array, zip(*points, strict=True))
+            runs = next(rs for (_, a), rs in groups.items() if a == algo)
+            style = "--" if not runs[0]["pbrl"] else "-"
+            axes[0, t].errorbar(
+                eps, mean, yerr=std, marker="o", capsize=3, color=colours[algo], linestyle=style,
+                label=_name(algo, runs),
+            )  # fmt: skip
+            axes[0, t].set_title(task, fontsize=9)
+            axes[0, t].set_xlabel("mistake rate eps", fontsize=8)
+            axes[0, t].grid(alpha=0.3)
+    axes[0, 0].set_ylabel("final performance", fontsize=8)
+    handles, labels = _legend(axes)
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _eps(first: Mapping[str, Mapping[str, Any]], teacher: str) -> float:
+    return next(r["eps_mistake"] for r in first.values() if r["teacher"] == teacher)
+
+
+def _legend(axes: np.ndarray) -> tuple[list, list[str]]:
+    handles, labels = [], []
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(handle)
+                labels.append(label)
+    return handles, labels

@@ -1,0 +1,83 @@
+"""The RIME paper's per-cell results (Cheng et al., ICML 2024), for reports to put next to ours.
+
+Only cells the paper reports for one task and one teacher are here (its main table averages over five
+error rates, so it has none). Scale of the paper's runs: SAC 2x1024 (DMControl) / 3x256 (Meta-World),
+batch 1024 / 512, 1M env steps (500k for Walker and Cheetah in the official configs), the feedback of its
+"feedback amount" table; the run counts are given per table.
+
+Example:
+    >>> from pbrl_envs.benchmark.paper import paper_result
+    >>> paper_result("rime", "Walker-walk", "mistake0.3")
+    PaperResult(mean=741.0, std=139.0, runs=5, table='component analysis (Table 6)')
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PaperResult:
+    """One reported cell: mean and std of the final metric over ``runs`` runs, and where it is printed."""
+
+    mean: float
+    std: float
+    runs: int
+    table: str
+
+
+_COMPONENTS = "component analysis (Table 6)"
+_ROBUST = "robust training methods (Table 3)"
+_TEACHERS = "other teachers (Table 2)"
+
+_TABLE: dict[tuple[str, str, str], PaperResult] = {}
+
+
+def _add(table: str, runs: int, task: str, teacher: str, rows: dict[str, tuple[float, float]]) -> None:
+    for algo, (mean, std) in rows.items():
+        _TABLE[(algo, task, teacher)] = PaperResult(mean, std, runs, table)
+
+
+# Component analysis: WS / tau_lower / tau_upper switches, 5 runs.
+for _task, _eps, _values in (
+    ("Walker-walk", "0.1", (749, 123, 821, 93, 688, 148, 886, 70, 842, 107, 909, 132)),
+    ("Walker-walk", "0.3", (431, 157, 483, 144, 457, 190, 492, 188, 693, 167, 741, 139)),
+    ("Button-press", "0.1", (93.1, 10.6, 92.7, 11.8, 97.2, 4.6, 89.8, 11.5, 96.9, 4.0, 99.9, 0.3)),
+    ("Button-press", "0.3", (22.0, 13.8, 25.8, 16.2, 64.7, 26.5, 35.1, 24.1, 51.4, 30.0, 80.0, 27.7)),
+):
+    _names = ("pebble", "rime-ws-only", "rime-no-ws", "rime-no-lower", "rime-no-upper", "rime")
+    _add(
+        _COMPONENTS, 5, _task, f"mistake{_eps}", {n: _values[2 * i : 2 * i + 2] for i, n in enumerate(_names)}
+    )
+
+# Robust training methods at mistake 0.3 (runs not stated; the paper's default is 5).
+for _task, _values in (
+    ("Walker-walk", (572, 247, 453, 295, 548, 240, 425, 172)),
+    ("Quadruped-walk", (295, 194, 246, 22, 234, 47, 117, 32)),
+    ("Button-press", (74.1, 20.9, 71.2, 31.0, 36.0, 35.2, 27.8, 21.0)),
+    ("Hammer", (37.6, 26.1, 17.8, 26.9, 20.2, 31.4, 4.2, 2.3)),
+):
+    _names = ("pebble-adt", "pebble-mae", "pebble-tce", "pebble-ls")
+    _add(_ROBUST, 5, _task, "mistake0.3", {n: _values[2 * i : 2 * i + 2] for i, n in enumerate(_names)})
+_add(_ROBUST, 5, "Quadruped-walk", "mistake0.3", {"pebble": (125, 38), "rime": (301, 184)})
+_add(_ROBUST, 5, "Hammer", "mistake0.3", {"pebble": (8.6, 4.8), "rime": (58.5, 42.0)})
+
+# Other teachers, 5 runs: (oracle, equal, skip, myopic) per algorithm. The paper's myopic gamma is 0.9.
+for _task, _rows in (
+    ("Walker-walk", {"pebble": (877.44, 44.06, 930.90, 17.77, 904.31, 26.59, 762.53, 165.98),
+                     "rime": (958.87, 3.08, 954.89, 1.43, 950.83, 16.44, 952.16, 1.80)}),
+    ("Quadruped-walk", {"pebble": (620.35, 193.74, 743.04, 107.30, 776.01, 65.86, 622.78, 200.04),
+                        "rime": (678.36, 33.02, 784.05, 56.96, 755.58, 116.24, 688.44, 130.59)}),
+    ("Button-press", {"pebble": (100.0, 0.0, 100.0, 0.0, 100.0, 0.0, 99.8, 0.4),
+                      "rime": (100.0, 0.0, 100.0, 0.0, 100.0, 0.0, 100.0, 0.0)}),
+    ("Hammer", {"pebble": (37.46, 44.95, 53.20, 34.20, 55.40, 33.97, 48.40, 40.39),
+                "rime": (56.00, 27.28, 53.80, 36.17, 54.80, 34.25, 70.60, 38.95)}),
+):  # fmt: skip
+    for _algo, _v in _rows.items():
+        for _i, _teacher in enumerate(("oracle", "equal0.1", "skip0.1", "myopic0.9")):
+            _add(_TEACHERS, 5, _task, _teacher, {_algo: (_v[2 * _i], _v[2 * _i + 1])})
+
+
+def paper_result(algo: str, task: str, teacher: str) -> PaperResult | None:
+    """The paper's result for ``algo`` (a rime_agent name) on ``task`` with ``teacher``, or ``None``."""
+    return _TABLE.get((algo, task, teacher))

@@ -1,0 +1,86 @@
+"""Algorithms by name: the ``pbrl_envs.algorithms`` entry-point group, or ``module:attr``.
+
+A package registers its algorithms in its ``pyproject.toml``::
+
+    [project.entry-points."pbrl_envs.algorithms"]
+    my-algo = "my_package.module:make_my_algo"
+
+and ``pbrl-bench run --algos my-algo`` finds it once the package is installed. Without registering,
+``--algos my_package.module:make_my_algo`` (any importable ``module:attr``) works too, and so does a file:
+``--algos path/to/algo.py:MyAlgo``. This package
+registers ``sac`` (SB3 SAC on the true reward, the upper bound); rime_agent registers ``rime``,
+``pebble`` and the ablations and baselines.
+
+Example:
+    >>> from pbrl_envs.benchmark.registry import available_algorithms, load_algorithm
+    >>> {"rime", "pebble", "sac"} <= set(available_algorithms())
+    True
+    >>> load_algorithm("sac").reveals_reward
+    True
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+from types import ModuleType
+
+from pbrl_envs.benchmark.algorithm import AlgorithmFactory
+
+ENTRY_POINT_GROUP = "pbrl_envs.algorithms"
+
+
+def available_algorithms() -> dict[str, str]:
+    """Every registered short name and the ``module:attr`` it points at, sorted by name."""
+    found = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    return dict(sorted(found.items()))
+
+
+def load_algorithm(name: str) -> AlgorithmFactory:
+    """The factory named ``name``: a registered short name or an importable ``module:attr``.
+
+    Raises:
+        ValueError: If ``name`` is neither, listing the registered names.
+    """
+    registered = available_algorithms()
+    target = registered.get(name, name)
+    if ":" not in target:
+        allowed = ", ".join(registered)
+        raise ValueError(f"unknown algorithm {name!r}; registered: {allowed} (or give module:attr)")
+    module_name, _, attr = target.rpartition(":")
+    try:
+        module = (
+            _import_file(module_name) if module_name.endswith(".py") else importlib.import_module(module_name)
+        )
+    except (ImportError, OSError) as error:
+        raise ValueError(f"algorithm {name!r}: cannot import module {module_name!r} ({error})") from error
+    factory = module
+    for part in attr.split("."):
+        factory = getattr(factory, part, None)
+        if factory is None:
+            raise ValueError(f"algorithm {name!r}: module {module_name!r} has no attribute {attr!r}")
+    if not callable(factory):
+        raise ValueError(f"algorithm {name!r}: {target} is not callable")
+    return factory
+
+
+def _import_file(path: str) -> ModuleType:
+    """The module in the Python file at ``path`` (loaded once per process)."""
+    file = Path(path).resolve()
+    if not file.is_file():
+        raise ImportError(f"no such file: {file}")
+    name = f"pbrl_algorithm_{abs(hash(str(file)))}"
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, file)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module

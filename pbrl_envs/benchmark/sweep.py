@@ -1,0 +1,317 @@
+"""A sweep: the grid algorithms x envs x seeds under one :class:`RunPlan`, run locally or on Ray, resumable.
+
+The output folder holds ``sweep.json`` (the plan and the grid) and ``cells/{key}/`` per cell, with
+``record.json`` once the cell finished (written atomically by the cell itself, so a killed sweep loses no
+finished cell) or ``error.json`` if it crashed. Running the same sweep again skips finished cells, skips
+failed ones unless ``retry_failed``, and runs the rest; the grid may grow between runs, the plan may not
+change.
+
+Example:
+    >>> import tempfile
+    >>> from pbrl_envs.benchmark.sweep import Sweep, parse_seeds
+    >>> from pbrl_envs.benchmark.cell import RunPlan
+    >>> sweep = Sweep(["sac"], ["PbRL/Reacher-oracle-v0"], parse_seeds("0-1"),
+    ...               RunPlan(preset="smoke", steps=200, eval_every=100, eval_episodes=1))
+    >>> out = tempfile.mkdtemp()
+    >>> summary = sweep.run(out, workers=1, progress=False)
+    >>> summary.finished, summary.failed, sweep.run(out, workers=1, progress=False).skipped
+    (2, 0, 2)
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell_safely, write_json
+
+BACKENDS = ("local", "ray")
+
+
+def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
+    """Seeds from ``"0-4"``, ``"0,2,7"``, ``"1-3,9"``, an int or a list of ints.
+
+    Raises:
+        ValueError: For anything else, or a negative seed.
+
+    Example:
+        >>> parse_seeds("0-2,7")
+        [0, 1, 2, 7]
+    """
+    if isinstance(text, int) and not isinstance(text, bool):
+        items: list[int] = [text]
+    elif isinstance(text, str):
+        items = []
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            low, dash, high = part.partition("-")
+            try:
+                items.extend(range(int(low), int(high) + 1) if dash else [int(low)])
+            except ValueError:
+                raise ValueError(f"bad seeds {text!r}: use e.g. 0-4 or 0,2,7") from None
+    elif isinstance(text, Sequence) and all(isinstance(s, int) and not isinstance(s, bool) for s in text):
+        items = list(text)
+    else:
+        raise ValueError(f"bad seeds {text!r}: use e.g. 0-4, 0,2,7 or a list of ints")
+    if not items or min(items) < 0:
+        raise ValueError(f"bad seeds {text!r}: need at least one, none negative")
+    return list(dict.fromkeys(items))
+
+
+@dataclass
+class SweepSummary:
+    """What one call of :meth:`Sweep.run` did (counts of cells)."""
+
+    finished: int = 0
+    failed: int = 0
+    skipped: int = 0
+    errors: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The grid and the plan.
+
+    Attributes:
+        algos: Algorithm names (registered or ``module:attr``).
+        envs: ``PbRL/...`` ids.
+        seeds: Seeds.
+        plan: What every cell shares.
+    """
+
+    algos: Sequence[str]
+    envs: Sequence[str]
+    seeds: Sequence[int]
+    plan: RunPlan = field(default_factory=RunPlan)
+
+    def __post_init__(self) -> None:
+        from gymnasium.envs.registration import registry
+
+        import pbrl_envs  # noqa: F401  (registers the ids)
+        from pbrl_envs.benchmark.registry import load_algorithm
+
+        for name, values in (("algos", self.algos), ("envs", self.envs), ("seeds", self.seeds)):
+            if not values:
+                raise ValueError(f"a sweep needs at least one of {name}")
+        for algo in self.algos:
+            load_algorithm(algo)
+        unknown = [e for e in self.envs if e not in registry]
+        if unknown:
+            raise ValueError(
+                f"unknown env id(s) {unknown}; see pbrl_envs.tasks() and the README's id grammar"
+            )
+
+    @property
+    def cells(self) -> list[Cell]:
+        """Every cell, env-major, then algorithm, then seed."""
+        return [Cell(a, e, s) for e in self.envs for a in self.algos for s in self.seeds]
+
+    def run(
+        self,
+        out: str | Path,
+        backend: str = "local",
+        workers: int | None = None,
+        retry_failed: bool = False,
+        ray_address: str | None = None,
+        cpus_per_cell: float = 1.0,
+        gpus_per_cell: float = 0.0,
+        progress: bool = True,
+    ) -> SweepSummary:
+        """Run every cell not yet finished; returns the counts.
+
+        Args:
+            out: The sweep's folder (made if missing).
+            backend: ``local`` (a process pool; one fresh process per cell) or ``ray`` (a Ray task per cell).
+            workers: Parallel cells of the local backend (default: the CPU count over the cell's threads).
+            retry_failed: Also rerun the cells whose last attempt crashed.
+            ray_address: The Ray cluster to join (default: start a local Ray instance).
+            cpus_per_cell: Ray's ``num_cpus`` of each cell.
+            gpus_per_cell: Ray's ``num_gpus`` of each cell.
+            progress: Show the progress display (cells done, running, failed, ETA) on stderr.
+
+        Raises:
+            ValueError: For an unknown backend, or an ``out`` that holds a sweep with another plan.
+        """
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+        out = Path(out)
+        self._write_definition(out)
+        summary = SweepSummary()
+        todo = []
+        for cell in self.cells:
+            state = cell_state(out, cell)
+            if state == "finished" or (state == "failed" and not retry_failed):
+                summary.skipped += 1
+                if state == "failed":
+                    summary.errors[cell.key] = json.loads(
+                        _cell_dir(out, cell).joinpath("error.json").read_text()
+                    )["error"]
+            else:
+                todo.append(cell)
+        if not todo:
+            return summary
+        display = Progress(len(todo), enabled=progress)
+        run = _run_local if backend == "local" else _run_ray
+        options = {"workers": workers} if backend == "local" else {
+            "address": ray_address, "cpus": cpus_per_cell, "gpus": gpus_per_cell,
+        }  # fmt: skip
+        for cell, result in run(todo, self.plan, out, display, **options):
+            if result.get("status") == "finished":
+                summary.finished += 1
+                summary.errors.pop(cell.key, None)
+            else:
+                summary.failed += 1
+                summary.errors[cell.key] = result.get("error", "unknown error")
+            display.done(failed=result.get("status") != "finished")
+        display.close()
+        return summary
+
+    def _write_definition(self, out: Path) -> None:
+        path = out / "sweep.json"
+        plan = self.plan.to_dict()
+        if path.exists():
+            old = json.loads(path.read_text())
+            if old["plan"] != plan:
+                changed = sorted(k for k in plan if old["plan"].get(k) != plan[k])
+                raise ValueError(
+                    f"{out} holds a sweep with another plan (differs in {changed}); use another --out"
+                )
+            algos = list(dict.fromkeys([*old["algos"], *self.algos]))
+            envs = list(dict.fromkeys([*old["envs"], *self.envs]))
+            seeds = list(dict.fromkeys([*old["seeds"], *self.seeds]))
+        else:
+            algos, envs, seeds = list(self.algos), list(self.envs), list(self.seeds)
+        (out / "cells").mkdir(parents=True, exist_ok=True)
+        write_json(path, {"algos": algos, "envs": envs, "seeds": seeds, "plan": plan})
+
+
+def cell_state(out: Path, cell: Cell) -> str:
+    """``finished``, ``failed`` or ``pending``, from the files in the cell's folder."""
+    folder = _cell_dir(out, cell)
+    if (folder / "record.json").exists():
+        return "finished"
+    return "failed" if (folder / "error.json").exists() else "pending"
+
+
+def load_records(out: str | Path) -> list[dict[str, Any]]:
+    """Every finished cell's record in a sweep folder, in folder-name order."""
+    return [json.loads(p.read_text()) for p in sorted(Path(out).glob("cells/*/record.json"))]
+
+
+def _cell_dir(out: Path, cell: Cell) -> Path:
+    return out / "cells" / cell.key
+
+
+class Progress:
+    """The progress display: cells done, running and failed of this call, with an ETA (tqdm, on stderr)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=total, desc="cells", unit="cell", disable=not enabled, dynamic_ncols=True)
+        self.failed = 0
+        self.running = 0
+
+    def show(self, running: int) -> None:
+        """Refresh with the number of cells running now."""
+        self.running = running
+        self.bar.set_postfix_str(f"running {running}, failed {self.failed}", refresh=True)
+
+    def done(self, failed: bool) -> None:
+        """One more cell ended."""
+        self.failed += failed
+        self.bar.update(1)
+        self.show(self.running)
+
+    def close(self) -> None:
+        """Close the display."""
+        self.bar.close()
+
+
+def _running(out: Path, cells: Iterable[Cell], since: float) -> int:
+    """Cells among ``cells`` whose worker has marked them running since ``since`` (a shared filesystem)."""
+    count = 0
+    for cell in cells:
+        marker = _cell_dir(out, cell) / "running.json"
+        try:
+            count += marker.stat().st_mtime >= since - 1
+        except FileNotFoundError:
+            pass
+    return count
+
+
+def _run_local(
+    todo: list[Cell], plan: RunPlan, out: Path, display: Progress, workers: int | None
+) -> Iterable[tuple[Cell, Mapping[str, Any]]]:
+    threads = plan.threads or 1
+    workers = workers or max(1, (os.cpu_count() or 1) // threads)
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    since = time.time()
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=context, max_tasks_per_child=1) as pool:
+        futures: dict[Future, Cell] = {
+            pool.submit(run_cell_safely, cell, plan, str(_cell_dir(out, cell))): cell for cell in todo
+        }
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=2.0, return_when=FIRST_COMPLETED)
+            display.show(_running(out, (futures[f] for f in pending), since))
+            for future in finished:
+                cell = futures[future]
+                try:
+                    yield cell, future.result()
+                except Exception as error:  # noqa: BLE001  (a worker process that died, e.g. out of memory)
+                    failure = {"cell": cell.__dict__, "status": "failed", "error": f"worker died: {error!r}"}
+                    write_json(_cell_dir(out, cell) / "error.json", failure)
+                    yield cell, failure
+
+
+def _run_ray(
+    todo: list[Cell],
+    plan: RunPlan,
+    out: Path,
+    display: Progress,
+    address: str | None,
+    cpus: float,
+    gpus: float,
+) -> Iterable[tuple[Cell, Mapping[str, Any]]]:
+    try:
+        import ray
+    except ImportError as error:
+        raise RuntimeError("the ray backend needs Ray: pip install 'pbrl-envs[ray]'") from error
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(run_cell_safely)
+    since = time.time()
+    refs = {remote.remote(cell, plan, str(_cell_dir(out, cell))): cell for cell in todo}
+    try:
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=1, timeout=2.0)
+            display.show(_running(out, (c for r, c in refs.items() if r not in ready), since))
+            for ref in ready:
+                cell = refs.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as error:  # noqa: BLE001  (the task's worker died)
+                    result = {
+                        "cell": cell.__dict__,
+                        "status": "failed",
+                        "error": f"ray task failed: {error!r}",
+                    }
+                # A cluster node without the shared filesystem wrote its files elsewhere: write them here.
+                name = "record.json" if result.get("status") == "finished" else "error.json"
+                if not (_cell_dir(out, cell) / name).exists():
+                    _cell_dir(out, cell).mkdir(parents=True, exist_ok=True)
+                    write_json(_cell_dir(out, cell) / name, result)
+                yield cell, result
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,140 @@
+"""The report on records whose numbers are known, checked against values computed by hand."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pbrl_envs.benchmark import cli, paper
+from pbrl_envs.benchmark.cell import write_json
+from pbrl_envs.benchmark.report import write_report
+from pbrl_envs.benchmark.stats import iqm, probability_of_improvement
+
+
+def fake_record(algo: str, teacher: str, eps: float, seed: int, final: float, pbrl: bool = True) -> dict:
+    """A record as run_cell writes it, for Walker-walk, with a two-point curve ending at ``final``."""
+    return {
+        "cell": {"algo": algo, "env_id": f"PbRL/Walker-walk-{teacher}-v0", "seed": seed},
+        "status": "finished", "pbrl": pbrl, "metric": "return", "final": final,
+        "curve": [{"step": 0, "value": 0.0}, {"step": 1000, "value": final}], "steps": 1000,
+        "feedback_used": 100 if pbrl else 0, "feedback_budget": 1000, "task": "Walker-walk",
+        "suite": "dm_control", "episode_length": 1000, "teacher": teacher, "eps_mistake": eps,
+        "plan": {"preset": "cpu"}, "protocol": {"eval_every": 500, "eval_episodes": 10},
+        "diagnostics": {"sessions": [{"trusted_frac": 0.5 + 0.1 * seed, "trust_precision": 0.8}]}
+        if algo == "rime" else None,
+        "environment": {"git_commit": "0123456789abcdef"},
+    }  # fmt: skip
+
+
+FINALS = {
+    ("rime", "mistake0.3"): [700.0, 500.0, 900.0, 600.0],
+    ("pebble", "mistake0.3"): [400.0, 300.0, 450.0, 500.0],
+    ("rime", "mistake0.1"): [900.0, 850.0, 800.0, 950.0],
+    ("pebble", "mistake0.1"): [750.0, 700.0, 800.0, 650.0],
+    ("sac", "mistake0.1"): [960.0, 950.0, 940.0, 970.0],
+}
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> tuple[Path, str]:
+    out = tmp_path_factory.mktemp("report")
+    for (algo, teacher), finals in FINALS.items():
+        for seed, final in enumerate(finals):
+            record = fake_record(algo, teacher, float(teacher[7:]), seed, final, pbrl=algo != "sac")
+            folder = out / "cells" / f"{algo}__{teacher}__seed{seed}"
+            folder.mkdir(parents=True)
+            write_json(folder / "record.json", record)
+    path = write_report(out, seed=0, repetitions=300)
+    return out, path.read_text()
+
+
+def row(text: str, section: str, start: str) -> str:
+    """The first line starting with ``start`` in the section whose heading starts with ``section``."""
+    body = text.split(f"## {section}")[1].split("\n## ")[0]
+    return next(line for line in body.splitlines() if line.startswith(start))
+
+
+def test_mean_and_std_match_hand_values(report):
+    _, text = report
+    line = row(text, "Final", "| PbRL/Walker-walk-mistake0.3-v0 |")
+    # rime: mean 675, sample std sqrt(((25)^2 + 175^2 + 225^2 + 75^2) / 3) = 170.78; pebble: 412.5 +- 85.39
+    assert "675.0 ± 170.8 (n=4)" in line and "412.5 ± 85.4 (n=4)" in line
+    assert "955.0 ± 12.9 (n=4) †" in row(text, "Final", "| PbRL/Walker-walk-mistake0.1-v0 |")
+    assert row(text, "Final", "| env |") == "| env | pebble | rime | sac |"
+    assert "† not PbRL" in text
+
+
+def test_iqm_and_probability_of_improvement_match_hand_values(report):
+    _, text = report
+    # IQM of four runs: the mean of the middle two. rime at 0.3: (600 + 700) / 2.
+    assert iqm(np.array(FINALS[("rime", "mistake0.3")])) == 650.0
+    assert "| 650.0 [" in row(text, "IQM", "| PbRL/Walker-walk-mistake0.3-v0 |")
+    # P(rime > pebble) per env: 15 of 16 pairs win and one ties (500 vs 500 at 0.3, 800 vs 800 at 0.1), so
+    # 15.5 / 16 on both, and their mean.
+    expected = 15.5 / 16
+    x = np.array([FINALS[("rime", "mistake0.1")], FINALS[("rime", "mistake0.3")]]).T
+    y = np.array([FINALS[("pebble", "mistake0.1")], FINALS[("pebble", "mistake0.3")]]).T
+    assert probability_of_improvement(x, y) == pytest.approx(expected)
+    assert row(text, "Probability", "| rime | pebble |").startswith(f"| rime | pebble | {expected:.2f} [")
+    with pytest.raises(StopIteration):  # sac is not PbRL: left out
+        row(text, "Probability", "| sac |")
+    # Aggregated, normalised by the 1000-step episode: IQM of rime's 8 runs / 1000.
+    both = np.array([FINALS[("rime", "mistake0.1")], FINALS[("rime", "mistake0.3")]]).T / 1000
+    assert f"{iqm(both):.3f} [" in row(text, "IQM", "| IQM (normalised) |")
+
+
+def test_diagnostics_and_the_paper_numbers(report):
+    _, text = report
+    assert row(text, "Denoising", "| PbRL/Walker-walk-mistake0.3-v0 | rime | 4 | 0.650 |")  # trusted_frac
+    line = row(text, "Next to the paper", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
+    assert "675.0 ± 170.8 (4 seeds, preset cpu, 1,000 steps)" in line
+    assert "741 ± 139 (5 runs, component analysis (Table 6))" in line
+    assert "749 ± 123" in row(text, "Next to the paper", "| PbRL/Walker-walk-mistake0.1-v0 | pebble |")
+    assert paper.paper_result("sac", "Walker-walk", "mistake0.1") is None
+
+
+def test_figures_are_written(report):
+    out, _ = report
+    for name in ("curves.png", "final_vs_error_rate.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_of_an_empty_folder_is_a_clear_error(tmp_path, capsys):
+    assert cli.main(["report", str(tmp_path)]) == 2
+    assert "holds no finished cell" in capsys.readouterr().err
+
+
+def test_cli_errors_and_sweep_files(tmp_path, capsys):
+    assert cli.main(["run", "--algos", "sac", "--envs", "PbRL/Reacher-oracle-v0"]) == 2
+    assert "missing seeds, out" in capsys.readouterr().err
+    assert cli.main(["run", "--algos", "sac", "--envs", "PbRL/Reacher-oracle-v0", "--seeds", "0", "--out",
+                     str(tmp_path), "--set", "rime:reward.max_epochs=3"]) == 2  # fmt: skip
+    assert "settings for ['rime'], which are not among the algos ['sac']" in capsys.readouterr().err
+    assert cli.main(["run", "--algos", "sac", "--envs", "x", "--seeds", "0", "--out", str(tmp_path),
+                     "--set", "sac-no-colon"]) == 2  # fmt: skip
+    assert "bad --set 'sac-no-colon'" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('algos = ["sac"]\nenvz = ["PbRL/Reacher-oracle-v0"]\n')
+    assert cli.main(["run", "--sweep", str(bad)]) == 2
+    assert "unknown key(s) ['envz']" in capsys.readouterr().err
+    assert cli.main(["list"]) == 0
+    assert "sac              pbrl_envs.benchmark.sac:sac" in capsys.readouterr().out
+
+
+def test_a_sweep_file_runs_like_the_options(tmp_path, capsys):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        f'algos = "sac"\nenvs = ["PbRL/Reacher-oracle-v0"]\nseeds = "0"\npreset = "smoke"\nsteps = 220\n'
+        f'eval_every = 110\neval_episodes = 1\nworkers = 1\nout = "{tmp_path / "out"}"\n'
+        "[overrides.sac]\nbatch_size = 32\n"
+    )
+    assert cli.main(["run", "--sweep", str(sweep), "--quiet", "--steps", "330"]) == 0
+    assert "1 finished, 0 failed, 0 skipped" in capsys.readouterr().out
+    record = json.loads(next((tmp_path / "out").glob("cells/*/record.json")).read_text())
+    assert record["steps"] == 330 and record["resolved_config"]["batch_size"] == 32  # the option won
+    assert [p["step"] for p in record["curve"]] == [0, 110, 220, 330]
+    assert cli.main(["status", str(tmp_path / "out")]) == 0
+    assert "1 finished" in capsys.readouterr().out

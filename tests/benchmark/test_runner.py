@@ -1,0 +1,276 @@
+"""The runner: registry, plans, cells, local and Ray sweeps, crashes, retries and resume after a kill."""
+
+from __future__ import annotations
+
+import doctest
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from bench_helpers import FAST_ENV, target
+
+import pbrl_envs
+from pbrl_envs import Evaluator
+from pbrl_envs.benchmark import algorithm, cell, registry, schedule, sweep
+from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell
+from pbrl_envs.benchmark.sweep import Sweep, cell_state, load_records, parse_seeds
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = RunPlan(preset="smoke", steps=200, eval_every=100, eval_episodes=1)
+"""A plan whose cells take a second or two (plus the process start)."""
+RIME_PLAN = RunPlan(preset="smoke", steps=800, eval_every=400, eval_episodes=1)
+"""Long enough for the smoke preset's pre-training (500 steps) and one feedback session."""
+
+
+@pytest.mark.parametrize("module", [algorithm, cell, registry, schedule, sweep])
+def test_docstring_examples(module):
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
+
+
+# ------------------------------------------------------------------------------------------ registry
+def test_registry_names_the_rime_agent_variants_and_sac():
+    names = registry.available_algorithms()
+    assert {"rime", "pebble", "rime-no-ws", "pebble-adt", "sac"} <= set(names)
+    assert names["sac"] == "pbrl_envs.benchmark.sac:sac"
+    assert registry.load_algorithm("pebble").__name__ == "pebble"
+
+
+def test_registry_loads_module_attr_and_files():
+    assert registry.load_algorithm("pbrl_envs.benchmark.sac:sac") is registry.load_algorithm("sac")
+    zero = registry.load_algorithm(target("ZeroPolicy"))
+    assert zero.__name__ == "ZeroPolicy"
+    prefsac = registry.load_algorithm(f"{REPO}/examples/third_party_algorithm.py:PrefSAC")
+    assert prefsac.__name__ == "PrefSAC"
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("rimee", r"unknown algorithm 'rimee'; registered: .*pebble.*rime.*sac"),
+        ("no_such_module:thing", r"cannot import module 'no_such_module'"),
+        ("pbrl_envs.benchmark.sac:nothing", r"has no attribute 'nothing'"),
+        ("pbrl_envs.benchmark.sac:PACKAGES", r"is not callable|has no attribute"),
+        ("/no/such/file.py:Algo", r"cannot import module '/no/such/file.py'"),
+    ],
+)
+def test_registry_errors_name_the_bad_value(name, message):
+    with pytest.raises(ValueError, match=message):
+        registry.load_algorithm(name)
+
+
+# ---------------------------------------------------------------------------------- plans and seeds
+def test_parse_seeds():
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("3,1-2,3") == [3, 1, 2]
+    assert parse_seeds(7) == [7]
+    assert parse_seeds([2, 5]) == [2, 5]
+    for bad in ("a-b", "", "-1", [1.5], True):
+        with pytest.raises(ValueError, match="bad seeds"):
+            parse_seeds(bad)
+
+
+def test_plan_schedule_comes_from_the_preset_then_the_protocol():
+    protocol = pbrl_envs.protocol_for("Walker-walk", 0.3)
+    assert RunPlan(preset="cpu").schedule(protocol) == (120_000, 10_000, 10)
+    assert RunPlan(preset="paper").schedule(protocol) == (1_000_000, 10_000, 10)
+    assert RunPlan(preset="smoke").schedule(protocol) == (2000, 1000, 2)
+    assert RunPlan(preset="cpu", steps=5000, eval_every=0, eval_episodes=3).schedule(protocol) == (5000, 0, 3)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"preset": "laptop"}, "unknown preset 'laptop'; allowed: smoke, demo, cpu, paper"),
+        ({"steps": 0}, "steps must be a positive int or None, got 0"),
+        ({"eval_every": -5}, "eval_every must be a positive int or None, got -5"),
+        ({"threads": 1.5}, "threads must be a positive int or None, got 1.5"),
+    ],
+)
+def test_bad_plans_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        RunPlan(**kwargs)
+
+
+def test_bad_sweeps_are_refused():
+    with pytest.raises(ValueError, match=r"unknown env id\(s\) \['PbRL/Nope-oracle-v0'\]"):
+        Sweep(["sac"], ["PbRL/Nope-oracle-v0"], [0])
+    with pytest.raises(ValueError, match="unknown algorithm 'nope'"):
+        Sweep(["nope"], [FAST_ENV], [0])
+    with pytest.raises(ValueError, match="a sweep needs at least one of seeds"):
+        Sweep(["sac"], [FAST_ENV], [])
+    with pytest.raises(ValueError, match="unknown backend 'slurm'; allowed: local, ray"):
+        Sweep(["sac"], [FAST_ENV], [0], TINY).run("/tmp/unused", backend="slurm")
+
+
+# ------------------------------------------------------------------------------------------- cells
+def test_evaluation_schedule_evaluates_on_multiples_on_its_own_env():
+    train = gym.make(FAST_ENV)
+    evaluator = Evaluator(gym.make(FAST_ENV, feedback_budget=0), "return", seed=3)
+    env = schedule.EvaluationSchedule(train, evaluator, every=40, episodes=1)
+    env.reset(seed=0)
+    for _ in range(30):  # not counted: no policy attached yet
+        env.step(env.action_space.sample())
+    env.attach(lambda obs: np.zeros(2, np.float32))
+    steps = 0
+    while steps < 90:
+        *_, terminated, truncated, _ = env.step(np.zeros(2, np.float32))
+        steps += 1
+        if terminated or truncated:
+            env.reset()
+    assert [s for s, _ in env.curve] == [40, 80]
+    assert env.unwrapped.num_steps == 120  # the evaluation episodes ran elsewhere
+    assert evaluator.env.unwrapped.num_steps == 100  # two 50-step episodes
+    with pytest.raises(RuntimeError, match="no policy attached"):
+        schedule.EvaluationSchedule(train, evaluator, 10, 1).evaluate_now()
+
+
+def test_cell_record_holds_curve_feedback_protocol_and_provenance(tmp_path):
+    plan = RunPlan(
+        preset="smoke",
+        steps=250,
+        eval_every=100,
+        eval_episodes=1,
+        overrides={target("ZeroPolicy"): {"labels": 7}},
+    )
+    record = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 4), plan, tmp_path)
+    assert json.loads((tmp_path / "record.json").read_text())["final"] == pytest.approx(record["final"])
+    assert [p["step"] for p in record["curve"]] == [0, 100, 200, 250]
+    assert record["feedback_used"] == 7 and record["feedback_budget"] == 1000 and record["pbrl"]
+    assert record["protocol"]["total_steps"] == 250 and record["protocol"]["eval_every"] == 100
+    assert record["teacher"] == "mistake0.3" and record["eps_mistake"] == 0.3 and record["task"] == "Reacher"
+    assert record["algorithm_config"]["overrides"] == {"labels": 7}
+    env = record["environment"]
+    assert env["versions"]["gymnasium"].startswith("1.4") and env["versions"]["pbrl-envs"] == "0.1.0"
+    assert len(env["git_commit"]) == 40
+
+
+def test_every_algorithm_meets_the_same_evaluation_episodes(tmp_path):
+    a = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 2), TINY, tmp_path / "a")
+    b = run_cell(Cell(target("FlakyPolicy"), FAST_ENV, 2), TINY.__class__(**{**TINY.__dict__, "overrides": {
+        target("FlakyPolicy"): {"fail_if": str(tmp_path / "absent")}}}), tmp_path / "b")  # fmt: skip
+    c = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 3), TINY, tmp_path / "c")
+    assert a["curve"] == b["curve"]  # same policy, same seed: same evaluation episodes
+    assert a["curve"] != c["curve"]  # another seed: other evaluation episodes
+
+
+def test_sac_is_the_true_reward_upper_bound(tmp_path):
+    record = run_cell(Cell("sac", FAST_ENV, 0), TINY, tmp_path)
+    assert record["pbrl"] is False and record["feedback_used"] == 0
+    assert list(record["resolved_config"]["net_arch"]) == [64, 64]
+
+
+# ------------------------------------------------------------------------------------------ sweeps
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    """RIME, the third-party example and sac, one seed each, two workers."""
+    out = tmp_path_factory.mktemp("local_sweep")
+    prefsac = f"{REPO}/examples/third_party_algorithm.py:PrefSAC"
+    plan = RunPlan(**{**RIME_PLAN.__dict__, "overrides": {prefsac: {"sessions": 2, "epochs": 2}}})
+    s = Sweep(["rime", prefsac, "sac"], [FAST_ENV], [0], plan)
+    summary = s.run(out, workers=2, progress=False)
+    return out, s, summary
+
+
+def test_local_sweep_runs_every_cell_and_records_diagnostics(local_sweep):
+    out, s, summary = local_sweep
+    assert (summary.finished, summary.failed, summary.skipped) == (3, 0, 0)
+    records = {r["cell"]["algo"].split(":")[-1]: r for r in load_records(out)}
+    assert set(records) == {"rime", "PrefSAC", "sac"}
+    rime, prefsac = records["rime"], records["PrefSAC"]
+    assert rime["feedback_used"] == 20 and rime["resolved_config"]["algo"] == "rime"
+    sessions = rime["diagnostics"]["sessions"]
+    assert len(sessions) == 1 and 0 <= sessions[0]["trusted_frac"] <= 1
+    assert prefsac["feedback_used"] == 1000 and prefsac["diagnostics"] is None
+    assert [p["step"] for p in prefsac["curve"]] == [0, 400, 800]
+    assert json.loads((out / "sweep.json").read_text())["plan"]["steps"] == 800
+    assert not list(out.glob("cells/*/running.json"))
+
+
+def test_a_finished_sweep_is_not_rerun_and_may_grow(local_sweep):
+    out, s, _ = local_sweep
+    before = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/record.json")}
+    again = Sweep(["sac"], [FAST_ENV], [0, 1], s.plan).run(out, workers=1, progress=False)
+    assert (again.finished, again.skipped) == (1, 1)
+    assert all(p.stat().st_mtime_ns == t for p, t in before.items())
+    assert json.loads((out / "sweep.json").read_text())["seeds"] == [0, 1]
+
+
+def test_a_changed_plan_is_refused_in_the_same_folder(local_sweep):
+    out, s, _ = local_sweep
+    with pytest.raises(ValueError, match=r"holds a sweep with another plan \(differs in \['steps'\]\)"):
+        Sweep(["sac"], [FAST_ENV], [0], RunPlan(**{**s.plan.__dict__, "steps": 900})).run(out, progress=False)
+
+
+def test_a_crash_is_recorded_and_retried_on_request(tmp_path):
+    flag = tmp_path / "fail"
+    flag.touch()
+    flaky = target("FlakyPolicy")
+    s = Sweep(
+        [flaky],
+        [FAST_ENV],
+        [0, 1],
+        RunPlan(**{**TINY.__dict__, "overrides": {flaky: {"fail_if": str(flag)}}}),
+    )
+    first = s.run(tmp_path / "out", workers=2, progress=False)
+    assert (first.finished, first.failed) == (0, 2)
+    error = json.loads(next((tmp_path / "out").glob("cells/*/error.json")).read_text())
+    assert error["error"] == f"RuntimeError: flaky: {flag} exists" and "Traceback" in error["traceback"]
+    flag.unlink()
+    skipped = s.run(tmp_path / "out", workers=2, progress=False)
+    assert (skipped.finished, skipped.skipped, len(skipped.errors)) == (0, 2, 2)
+    retried = s.run(tmp_path / "out", workers=2, retry_failed=True, progress=False)
+    assert (retried.finished, retried.failed, retried.errors) == (2, 0, {})
+    assert not list((tmp_path / "out").glob("cells/*/error.json"))
+
+
+def test_resume_after_the_sweep_is_killed(tmp_path):
+    """Kill -9 the whole sweep after its first cell; the rerun keeps that cell and runs the rest."""
+    out = tmp_path / "out"
+    command = [
+        sys.executable, "-m", "pbrl_envs.benchmark.cli", "run", "--algos", target("ZeroPolicy"),
+        "--envs", FAST_ENV, "--seeds", "0-3", "--preset", "smoke", "--steps", "200", "--eval-every", "100",
+        "--eval-episodes", "1", "--workers", "1", "--out", str(out), "--quiet",
+    ]  # fmt: skip
+    process = subprocess.Popen(
+        command, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
+    deadline = time.time() + 240
+    while not list(out.glob("cells/*/record.json")):
+        assert process.poll() is None and time.time() < deadline, process.stdout.read().decode()
+        time.sleep(0.2)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    finished = {p: p.read_text() for p in out.glob("cells/*/record.json")}
+    assert 1 <= len(finished) < 4
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    assert f"{4 - len(finished)} finished, 0 failed, {len(finished)} skipped" in rerun.stdout
+    assert all(p.read_text() == text for p, text in finished.items())
+    assert len(load_records(out)) == 4
+
+
+def test_ray_backend_on_a_real_local_ray_instance(tmp_path):
+    import ray  # in the test extra
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        s = Sweep([target("ZeroPolicy"), "sac"], [FAST_ENV], [0], TINY)
+        summary = s.run(tmp_path / "out", backend="ray", progress=False)
+        assert ray.is_initialized()  # the runner leaves an instance it did not start alone
+    finally:
+        ray.shutdown()
+    assert (summary.finished, summary.failed) == (2, 0)
+    records = load_records(tmp_path / "out")
+    assert {r["cell"]["algo"] for r in records} == {target("ZeroPolicy"), "sac"}
+    assert all(cell_state(tmp_path / "out", c) == "finished" for c in s.cells)
+    local = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 0), TINY, tmp_path / "local")
+    ray_record = next(r for r in records if r["cell"]["algo"] == target("ZeroPolicy"))
+    assert ray_record["curve"] == local["curve"]  # the backend does not change the result
