@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 INSTALLED := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test lint bench-env clean
+.PHONY: demo env-demo test lint bench-env bench-smoke clean
 
 $(INSTALLED): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -15,6 +15,9 @@ $(INSTALLED): pyproject.toml
 	touch $(INSTALLED)
 
 demo: $(INSTALLED)
+	$(PY) examples/rime_demo.py --run-dir runs/demo-$$(date +%Y%m%d-%H%M%S)
+
+env-demo: $(INSTALLED)
 	$(PY) examples/env_demo.py
 
 test: $(INSTALLED)
@@ -26,6 +29,9 @@ lint: $(INSTALLED)
 
 bench-env: $(INSTALLED)
 	$(PY) benchmarks/env_overhead.py --out benchmarks/results/env_overhead.json
+
+bench-smoke: $(INSTALLED)
+	$(VENV)/bin/pbrl-bench run --sweep benchmarks/sweeps/smoke.toml && $(VENV)/bin/pbrl-bench report /tmp/pbrl_smoke
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -28,9 +28,10 @@ from pathlib import Path
 
 import gymnasium as gym
 import torch
-from stable_baselines3 import SAC
 
 import pbrl_envs  # noqa: F401  (registers the ids)
+from pbrl_envs import AlgorithmConfig
+from pbrl_envs.benchmark.sac import TrueRewardSAC
 from rime_agent import RIME, RIMEConfig
 from rime_agent.presets import resolve
 from rime_agent.timing import time_parts
@@ -69,28 +70,20 @@ def time_rime(env_id: str, config: RIMEConfig, seed: int) -> tuple[float, RIME]:
 
 
 def time_sac(env_id: str, config: RIMEConfig, seed: int, threads: int | None = None) -> float:
-    """Seconds of SB3 ``SAC.learn`` on the true reward with the RIME config's SAC settings."""
-    if threads:
-        torch.set_num_threads(threads)
+    """Seconds of SB3 ``SAC.learn`` on the true reward with the RIME config's SAC settings (``sac``)."""
     sac = config.sac
-    model = SAC(
-        "MlpPolicy",
-        gym.make(env_id, reveal_reward=True),
-        learning_rate=sac.learning_rate,
-        buffer_size=sac.buffer_size or config.run.total_steps,
-        learning_starts=config.pretrain.seed_steps,
-        batch_size=sac.batch_size,
-        tau=sac.tau,
-        gamma=sac.gamma,
-        train_freq=1,
-        gradient_steps=1,
-        ent_coef=f"auto_{sac.init_temperature}",
-        policy_kwargs={"net_arch": list(sac.net_arch)},
-        seed=seed,
+    settings = {
+        "net_arch": tuple(sac.net_arch), "learning_rate": sac.learning_rate, "batch_size": sac.batch_size,
+        "learning_starts": config.pretrain.seed_steps, "gamma": sac.gamma, "tau": sac.tau,
+        "init_temperature": sac.init_temperature,
+    }  # fmt: skip
+    run = AlgorithmConfig(
+        total_steps=config.run.total_steps, preset=config.preset_name, overrides=settings, threads=threads,
         device=config.run.device,
-    )
+    )  # fmt: skip
+    agent = TrueRewardSAC(gym.make(env_id, reveal_reward=True), seed, run)
     start = time.perf_counter()
-    model.learn(config.run.total_steps)
+    agent.learn(config.run.total_steps)
     return time.perf_counter() - start
 
 
@@ -116,7 +109,7 @@ def main() -> None:
             sac_seconds = sac_future.result()
     else:
         rime_seconds, agent = time_rime(args.env, config, args.seed)
-        sac_seconds = time_sac(args.env, agent.config, args.seed)
+        sac_seconds = time_sac(args.env, agent.config, args.seed, args.threads)
     parts = time_parts(agent.timers.state_dict())
     parts["loop_and_other"] = rime_seconds - sum(parts.values())
 
@@ -134,9 +127,9 @@ def main() -> None:
     if args.out is not None:
         result = {
             "env": args.env, "preset": args.preset, "algo": args.algo, "steps": args.steps, "seed": args.seed,
-            "threads": torch.get_num_threads(), "parallel": args.parallel, "sac_seconds": sac_seconds, "rime_seconds": rime_seconds,
-            "ratio": rime_seconds / sac_seconds, "parts_seconds": parts, "sessions": agent.sessions,
-            "labels": agent.pbrl.feedback_used,
+            "threads": torch.get_num_threads(), "parallel": args.parallel, "sac_seconds": sac_seconds,
+            "rime_seconds": rime_seconds, "ratio": rime_seconds / sac_seconds, "parts_seconds": parts,
+            "sessions": agent.sessions, "labels": agent.pbrl.feedback_used,
         }  # fmt: skip
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -38,15 +38,13 @@ from tqdm.auto import tqdm
 
 from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig
 from rime_agent.config import RIMEConfig
-from rime_agent.denoise import Discriminator
 from rime_agent.diagnostics import session_diagnostics
 from rime_agent.intrinsic import StateEntropyReward
 from rime_agent.persistence import load_checkpoint, load_model_file, save_checkpoint, save_model_file
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
 from rime_agent.queries import choose, draw_pairs, segment_starts
-from rime_agent.reward_model import RewardEnsemble
-from rime_agent.reward_training import RewardTrainer
+from rime_agent.reward_training import build_reward_learner
 from rime_agent.run_dir import RunDir
 from rime_agent.sac import act, make_sac, reset_critic
 from rime_agent.timing import Timers, time_parts
@@ -123,19 +121,8 @@ class RIME:
         )  # fmt: skip
         self.buffer = self.model.replay_buffer
         self.buffer.label_chunk = cfg.reward.relabel_chunk
-        r, d = cfg.reward, cfg.denoise
-        self.reward_model = RewardEnsemble(
-            obs_dim, act_dim, r.ensemble_size, r.hidden_dim, r.hidden_layers, generator=self.torch_gen
-        ).to(self.device)
-        discriminator = Discriminator(
-            d.alpha, d.beta_max, d.beta_min, d.beta_decay, d.tau_upper, d.lower_bound, d.upper_bound,
-            d.rho_ema,
-        )  # fmt: skip
-        self.trainer = RewardTrainer(
-            self.reward_model, discriminator, self.torch_gen, r.learning_rate, r.batch_size, r.max_epochs,
-            r.min_epochs, r.stop_accuracy, r.loss, r.tce_order, r.smoothing,
-            d.adt, d.adt_drop_rate, d.adt_drop_max,
-        )  # fmt: skip
+        self.reward_model, self.trainer = build_reward_learner(cfg, obs_dim, act_dim, self.torch_gen)
+        self.reward_model.to(self.device)
         self.intrinsic = StateEntropyReward(
             cfg.pretrain.knn_k, cfg.pretrain.knn_chunk, cfg.pretrain.log_distance, cfg.warm_start.delta
         )

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -36,6 +36,9 @@ from rime_agent import losses
 from rime_agent.denoise import Discriminator, training_labels
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.reward_model import RewardEnsemble
+
+if TYPE_CHECKING:
+    from rime_agent.config import RIMEConfig
 
 
 @dataclass(frozen=True)
@@ -213,3 +216,25 @@ class RewardTrainer:
         self.discriminator.load_state_dict(state["discriminator"])
         self.epochs = int(state["epochs"])
         self.generator.set_state(state["generator"])
+
+
+def build_reward_learner(
+    config: RIMEConfig, obs_dim: int, act_dim: int, generator: torch.Generator
+) -> tuple[RewardEnsemble, RewardTrainer]:
+    """The reward ensemble and its trainer (with the discriminator) as ``config`` describes them.
+
+    The agent builds its reward learning with this, and so does ``benchmarks/reward_robustness.py``,
+    so that the benchmark trains exactly what the agent trains.
+    """
+    r, d = config.reward, config.denoise
+    model = RewardEnsemble(
+        obs_dim, act_dim, r.ensemble_size, r.hidden_dim, r.hidden_layers, generator=generator
+    )
+    discriminator = Discriminator(
+        d.alpha, d.beta_max, d.beta_min, d.beta_decay, d.tau_upper, d.lower_bound, d.upper_bound, d.rho_ema
+    )
+    trainer = RewardTrainer(
+        model, discriminator, generator, r.learning_rate, r.batch_size, r.max_epochs, r.min_epochs,
+        r.stop_accuracy, r.loss, r.tce_order, r.smoothing, d.adt, d.adt_drop_rate, d.adt_drop_max,
+    )  # fmt: skip
+    return model, trainer

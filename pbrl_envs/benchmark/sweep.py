@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -255,7 +256,8 @@ def _run_local(
         raise ValueError(f"workers must be >= 1, got {workers}")
     since = time.time()
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=context, max_tasks_per_child=1) as pool:
+    fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}  # a new process per cell
+    with ProcessPoolExecutor(min(workers, len(todo)), mp_context=context, **fresh) as pool:
         futures: dict[Future, Cell] = {
             pool.submit(run_cell_safely, cell, plan, str(_cell_dir(out, cell))): cell for cell in todo
         }

@@ -1,0 +1,327 @@
+"""Reward learning under noisy labels, without RL: RIME's central claim isolated from RL noise.
+
+1. Fixed pools of segments per task, from policies of varied quality: a uniform-random policy and three
+   snapshots of a ground-truth SAC run (trained once on the true reward and cached, as actor weights in
+   ``.npz``, under ``--cache``; rollouts add seeded Gaussian action noise). Episodes are split 2:1 into a
+   training pool (queries are drawn from it) and a held-out pool.
+2. The mistake teacher at each ``--eps`` labels uniformly drawn training pairs, keyed on the pair (the
+   same pair gets the same label from every method).
+3. Each method's reward ensemble is trained exactly as the agent trains it (``build_reward_learner`` and
+   ``RewardTrainer.train_session``, the ``cpu`` preset's reward settings resolved for the task), over
+   feedback sessions of ``--per-session`` labels: CE (PEBBLE), RIME's discriminator (``rime-no-ws``: warm
+   start needs the RL pre-training, so it is not part of this benchmark), ADT, MAE, t-CE and LS.
+4. Reported per task, eps and method, over ``--seeds``: agreement with the rational labels on held-out
+   pairs (ties left out), the Spearman correlation of predicted and true held-out segment returns, and,
+   for the sample-selection methods (RIME, ADT), the precision and recall of their corruption detection
+   in the last session (flagged = not trained on with its given label).
+
+    python benchmarks/reward_robustness.py --out benchmarks/results/reward_robustness
+    python benchmarks/reward_robustness.py --tasks Walker-walk --seeds 0 --eps 0 0.3 --out /tmp/rr  # quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import pbrl_envs
+from rime_agent import RIMEConfig
+from rime_agent.preferences import PreferenceDataset
+from rime_agent.presets import resolve
+from rime_agent.reward_training import build_reward_learner
+
+METHODS = {
+    "CE (PEBBLE)": "pebble",
+    "RIME": "rime-no-ws",
+    "ADT": "pebble-adt",
+    "MAE": "pebble-mae",
+    "t-CE": "pebble-tce",
+    "LS": "pebble-ls",
+}
+"""Report name -> the rime_agent algorithm whose reward learning it is."""
+SELECTION = ("RIME", "ADT")
+SNAPSHOT_STEPS = (3000, 8000, 20000)
+"""Ground-truth SAC snapshots (env steps); with the random policy, four levels of quality."""
+
+
+@dataclass(frozen=True)
+class Pool:
+    """Segments of one task; ``S`` segments of ``H`` steps.
+
+    Attributes:
+        obs: float32 ``(S, H, obs_dim)``.
+        act: float32 ``(S, H, act_dim)``.
+        rewards: float64 ``(S, H)``: true per-step rewards.
+        policy: int ``(S,)``: 0 random, k the k-th SAC snapshot.
+        held_out: bool ``(S,)``: from a held-out episode.
+    """
+
+    obs: np.ndarray
+    act: np.ndarray
+    rewards: np.ndarray
+    policy: np.ndarray
+    held_out: np.ndarray
+
+
+# ------------------------------------------------------------------------------------------- pools
+def sac_snapshots(task: str, cache: Path, seed: int = 0) -> list[Path]:
+    """The cached actor weights of a ground-truth SAC run on ``task`` (trained here when missing)."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    paths = [cache / "snapshots" / f"{task}_sac_{steps}.npz" for steps in SNAPSHOT_STEPS]
+    if all(p.exists() for p in paths):
+        return paths
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
+    env = gym.make(pbrl_envs.env_id(task, "oracle"), reveal_reward=True)
+    model = SAC("MlpPolicy", env, learning_rate=1e-3, batch_size=128, learning_starts=1000, seed=seed,
+                policy_kwargs={"net_arch": [128, 128]}, device="cpu")  # fmt: skip
+
+    class Save(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps in SNAPSHOT_STEPS:
+                weights = {k: v.cpu().numpy() for k, v in model.actor.state_dict().items()}
+                np.savez_compressed(paths[SNAPSHOT_STEPS.index(self.num_timesteps)], **weights)
+            return True
+
+    model.learn(max(SNAPSHOT_STEPS), callback=Save())
+    return paths
+
+
+def actor(env: gym.Env, path: Path):
+    """A deterministic SB3 actor ``obs -> action`` with the weights in ``path``."""
+    from stable_baselines3 import SAC
+
+    model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": [128, 128]}, learning_starts=10**9, device="cpu")
+    model.actor.load_state_dict({k: torch.as_tensor(v) for k, v in np.load(path).items()})
+    return lambda obs: model.predict(obs, deterministic=True)[0]
+
+
+def build_pool(task: str, cache: Path, episodes: int, noise: float, seed: int = 0) -> Pool:
+    """Segments of ``episodes`` episodes of each policy (cached under ``cache/pools``)."""
+    path = cache / "pools" / f"{task}_e{episodes}_n{noise}_s{seed}.npz"
+    if path.exists():
+        return Pool(**np.load(path))
+    snapshots = sac_snapshots(task, cache)
+    env = gym.make(pbrl_envs.env_id(task, "oracle"), reveal_reward=True)
+    h = env.unwrapped.segment_length
+    rng = np.random.default_rng(seed)
+    space = env.action_space
+    policies = [lambda obs: rng.uniform(space.low, space.high)] + [actor(env, p) for p in snapshots]
+    obs_s, act_s, rew_s, pol_s, held_s = [], [], [], [], []
+    for k, policy in enumerate(policies):
+        for episode in range(episodes):
+            obs, _ = env.reset(seed=int(rng.integers(2**31)))
+            o, a, r = [], [], []
+            done = False
+            while not done:
+                action = np.asarray(policy(obs), np.float32)
+                if k > 0:
+                    action = np.clip(
+                        action + noise * rng.standard_normal(action.shape), space.low, space.high
+                    )
+                o.append(obs)
+                a.append(action.astype(np.float32))
+                obs, reward, terminated, truncated, _ = env.step(a[-1])
+                r.append(reward)
+                done = terminated or truncated
+            n = len(r) // h
+            obs_s.append(np.asarray(o[: n * h], np.float32).reshape(n, h, -1))
+            act_s.append(np.asarray(a[: n * h], np.float32).reshape(n, h, -1))
+            rew_s.append(np.asarray(r[: n * h], np.float64).reshape(n, h))
+            pol_s.append(np.full(n, k))
+            held_s.append(np.full(n, episode % 3 == 2))
+    pool = Pool(*(np.concatenate(x) for x in (obs_s, act_s, rew_s, pol_s, held_s)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **pool.__dict__)
+    return pool
+
+
+# ----------------------------------------------------------------------------------------- training
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation (average ranks for ties)."""
+
+    def ranks(v: np.ndarray) -> np.ndarray:
+        order = np.argsort(v, kind="stable")
+        r = np.empty(len(v))
+        r[order] = np.arange(len(v))
+        _, inverse, counts = np.unique(v, return_inverse=True, return_counts=True)
+        sums = np.bincount(inverse, weights=r)
+        return (sums / counts)[inverse]
+
+    rx, ry = ranks(x), ranks(y)
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def train_and_score(
+    pool: Pool, task: str, algo: str, eps: float, seed: int, labels: int, per_session: int,
+    held_out_pairs: int, overrides: dict,
+) -> dict[str, float]:  # fmt: skip
+    """Train one method's reward model on ``labels`` noisy labels and score it on held-out data."""
+    env = gym.make(pbrl_envs.env_id(task, "oracle")).unwrapped
+    config = resolve(RIMEConfig.preset("cpu", algo), env.task, env.protocol, env.feedback_left)
+    config = config.override(overrides)
+    streams = np.random.SeedSequence([seed, int(eps * 1000)]).spawn(3)
+    rng = np.random.default_rng(streams[0])
+    generator = torch.Generator().manual_seed(int(streams[1].generate_state(1)[0]))
+    teacher = pbrl_envs.make_teacher("oracle" if eps == 0 else f"mistake{eps:g}", seed=streams[2])
+    train = np.flatnonzero(~pool.held_out)
+    pairs = rng.choice(train, size=(labels, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    answer = teacher.label(pool.rewards[pairs[:, 0]], pool.rewards[pairs[:, 1]], pairs[:, 0], pairs[:, 1],
+                           float(pool.rewards.mean()))  # fmt: skip
+    obs_dim, act_dim = pool.obs.shape[-1], pool.act.shape[-1]
+    model, trainer = build_reward_learner(config, obs_dim, act_dim, generator)
+    data = PreferenceDataset(pool.obs.shape[1], obs_dim, act_dim)
+    for start in range(0, len(pairs), per_session):
+        rows = np.arange(start, min(start + per_session, len(pairs)))
+        p0, p1 = pairs[rows, 0], pairs[rows, 1]
+        data.add(pool.obs[p0], pool.act[p0], pool.obs[p1], pool.act[p1], answer.labels[rows], rows, p0, p1)
+        stats = trainer.train_session(data)
+
+    held = np.flatnonzero(pool.held_out)
+    predicted = model.predict_rewards(
+        pool.obs[held].reshape(-1, obs_dim), pool.act[held].reshape(-1, act_dim)
+    )
+    predicted = predicted.reshape(len(held), -1).sum(axis=1)
+    true = pool.rewards[held].sum(axis=1)
+    a, b = rng.choice(len(held), size=(2, held_out_pairs))
+    decided = true[a] != true[b]
+    agreement = float(((predicted[a] > predicted[b]) == (true[a] > true[b]))[decided].mean())
+    result = {"agreement": agreement, "spearman": spearman(predicted, true),
+              "label_noise": float(answer.corrupted.mean())}  # fmt: skip
+    corrupted = answer.corrupted[data.query_ids]
+    flagged = ~(stats.used & ~stats.flipped)
+    result["detect_precision"] = float(corrupted[flagged].mean()) if flagged.any() else float("nan")
+    result["detect_recall"] = float(flagged[corrupted].mean()) if corrupted.any() else float("nan")
+    result["flagged_frac"] = float(flagged.mean())
+    return result
+
+
+# ------------------------------------------------------------------------------------------ outputs
+def write_outputs(rows: list[dict], out: Path, command: str, seconds: float) -> None:
+    """Write ``results.csv`` (every run), ``results.json`` (with the command), ``table.md``, the plot."""
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "results.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "results.json").write_text(
+        json.dumps({"command": command, "seconds": seconds, "runs": rows}, indent=1)
+    )
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    epss = sorted({r["eps"] for r in rows})
+    lines = ["# Reward robustness: held-out agreement with rational labels (mean ± std over seeds)", "",
+             f"Command: `{command}`", ""]  # fmt: skip
+    for metric, title in (("agreement", "Agreement"), ("spearman", "Spearman rank correlation")):
+        lines += [f"## {title}", "", "| task | method | " + " | ".join(f"eps {e:g}" for e in epss) + " |",
+                  "|---|---|" + "---|" * len(epss)]  # fmt: skip
+        for task in tasks:
+            for method in METHODS:
+                cells = []
+                for e in epss:
+                    v = [
+                        r[metric]
+                        for r in rows
+                        if r["task"] == task and r["method"] == method and r["eps"] == e
+                    ]
+                    cells.append(f"{np.mean(v):.3f} ± {np.std(v):.3f}" if v else "–")
+                lines.append(f"| {task} | {method} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += [
+        "## Corruption detection of the sample-selection methods (last session, seed mean)", "",
+        "| task | method | eps | flagged | precision | recall |", "|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for task in tasks:
+        for method in SELECTION:
+            for e in epss[1:] if epss and epss[0] == 0 else epss:
+                v = [r for r in rows if r["task"] == task and r["method"] == method and r["eps"] == e]
+                if v:
+                    m = {
+                        k: np.nanmean([r[k] for r in v])
+                        for k in ("flagged_frac", "detect_precision", "detect_recall")
+                    }
+                    lines.append(f"| {task} | {method} | {e:g} | {m['flagged_frac']:.3f} | "
+                                 f"{m['detect_precision']:.3f} | {m['detect_recall']:.3f} |")  # fmt: skip
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    plot(rows, tasks, epss, out / "robustness.png")
+
+
+def plot(rows: list[dict], tasks: Sequence[str], epss: Sequence[float], path: Path) -> None:
+    """Held-out agreement against eps, one panel per task, a line per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(tasks), figsize=(3.4 * len(tasks), 3.2), squeeze=False)
+    for t, task in enumerate(tasks):
+        ax = axes[0, t]
+        for method in METHODS:
+            means = [np.mean([r["agreement"] for r in rows if r["task"] == task and r["method"] == method
+                              and r["eps"] == e] or [np.nan]) for e in epss]  # fmt: skip
+            ax.plot(epss, means, marker="o", label=method, linewidth=2.2 if method == "RIME" else 1.2)
+        ax.set_title(task, fontsize=9)
+        ax.set_xlabel("mistake rate eps", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("held-out agreement", fontsize=8)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    """Parse the options, run the grid, write the outputs."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=list(pbrl_envs.PAPER_TASKS))
+    parser.add_argument("--eps", nargs="+", type=float, default=[0.0, 0.1, 0.2, 0.3, 0.4])
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--labels", type=int, default=500, help="labels per model")
+    parser.add_argument("--per-session", type=int, default=100, help="labels per feedback session")
+    parser.add_argument("--episodes", type=int, default=6, help="episodes per policy in the pool")
+    parser.add_argument("--noise", type=float, default=0.3, help="std of the snapshot policies' action noise")
+    parser.add_argument("--held-out-pairs", type=int, default=5000)
+    parser.add_argument("--hidden", type=int, default=64, help="reward network width (the agent: 256)")
+    parser.add_argument("--max-epochs", type=int, default=10, help="epochs per session at most")
+    parser.add_argument("--cache", type=Path, default=Path("benchmarks/results/reward_robustness/cache"))
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    overrides = {"reward.hidden_dim": args.hidden, "reward.max_epochs": args.max_epochs,
+                 "reward.min_epochs": min(5, args.max_epochs)}  # fmt: skip
+    command = "python benchmarks/reward_robustness.py " + " ".join(
+        f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
+        for k, v in vars(args).items()
+    )
+    start, rows = time.perf_counter(), []
+    for task in args.tasks:
+        pool = build_pool(task, args.cache, args.episodes, args.noise)
+        print(f"{task}: {len(pool.rewards)} segments ({int(pool.held_out.sum())} held out)", flush=True)
+        for eps in args.eps:
+            for method in args.methods:
+                for seed in args.seeds:
+                    result = train_and_score(pool, task, METHODS[method], eps, seed, args.labels,
+                                             args.per_session, args.held_out_pairs, overrides)  # fmt: skip
+                    rows.append({"task": task, "method": method, "eps": eps, "seed": seed, **result})
+                agree = np.mean([r["agreement"] for r in rows[-len(args.seeds) :]])
+                elapsed = time.perf_counter() - start
+                print(f"  eps {eps:g} {method:<12} agreement {agree:.3f}  ({elapsed:.0f} s)", flush=True)
+        write_outputs(rows, args.out, command, time.perf_counter() - start)
+    print(f"wrote {args.out}/table.md ({time.perf_counter() - start:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
