@@ -298,7 +298,22 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=Path("benchmarks/results/reward_robustness/cache"))
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--merge",
+        nargs="+",
+        type=Path,
+        default=None,
+        help="only combine the results of earlier runs (e.g. one per task group) into --out",
+    )
     args = parser.parse_args()
+    if args.merge:
+        parts = [json.loads((d / "results.json").read_text()) for d in args.merge]
+        command = " && ".join(p["command"] for p in parts)
+        write_outputs(
+            [r for p in parts for r in p["runs"]], args.out, command, sum(p["seconds"] for p in parts)
+        )
+        print(f"wrote {args.out}/table.md from {len(parts)} parts")
+        return
     torch.set_num_threads(args.threads)
     overrides = {"reward.hidden_dim": args.hidden, "reward.max_epochs": args.max_epochs,
                  "reward.min_epochs": min(5, args.max_epochs)}  # fmt: skip
@@ -307,19 +322,32 @@ def main() -> None:
         for k, v in vars(args).items()
     )
     start, rows = time.perf_counter(), []
+    previous = args.out / "results.json"
+    if previous.exists():  # resume: keep what an earlier (killed) run of this grid finished
+        rows = json.loads(previous.read_text())["runs"]
+        print(f"resuming: {len(rows)} runs in {previous}")
+    done = {(r["task"], r["method"], r["eps"], r["seed"]) for r in rows}
     for task in args.tasks:
         pool = build_pool(task, args.cache, args.episodes, args.noise)
         print(f"{task}: {len(pool.rewards)} segments ({int(pool.held_out.sum())} held out)", flush=True)
         for eps in args.eps:
             for method in args.methods:
                 for seed in args.seeds:
+                    if (task, method, eps, seed) in done:
+                        continue
                     result = train_and_score(pool, task, METHODS[method], eps, seed, args.labels,
                                              args.per_session, args.held_out_pairs, overrides)  # fmt: skip
                     rows.append({"task": task, "method": method, "eps": eps, "seed": seed, **result})
-                agree = np.mean([r["agreement"] for r in rows[-len(args.seeds) :]])
+                cell = [
+                    r["agreement"] for r in rows if (r["task"], r["method"], r["eps"]) == (task, method, eps)
+                ]
                 elapsed = time.perf_counter() - start
-                print(f"  eps {eps:g} {method:<12} agreement {agree:.3f}  ({elapsed:.0f} s)", flush=True)
-        write_outputs(rows, args.out, command, time.perf_counter() - start)
+                print(
+                    f"  eps {eps:g} {method:<12} agreement {np.mean(cell):.3f}  ({elapsed:.0f} s)", flush=True
+                )
+            write_outputs(
+                rows, args.out, command, time.perf_counter() - start
+            )  # after every eps: a kill loses little
     print(f"wrote {args.out}/table.md ({time.perf_counter() - start:.0f} s)")
 
 

@@ -18,24 +18,28 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import shutil
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
+import pbrl_envs  # noqa: F401  (registers the ids)
+from pbrl_envs.benchmark.paper import PaperResult, paper_result
 from pbrl_envs.benchmark.stats import mean_and_std
 
-PAPER = {
-    "PbRL/Walker-walk-mistake0.3-v0": {
-        "rime": (741.0, 139.0),
-        "pebble": (431.0, 157.0),
-        "note": "paper: 1M steps, 10 seeds, SAC 2x1024, batch 1024 (Table 1, eps = 0.3)",
-    }
-}
-"""The paper's final returns (mean, std) for the cells these runs reproduce."""
+
+def paper_cells(env_id: str, algos: list[str]) -> dict[str, PaperResult]:
+    """The paper's reported results for these algorithms on ``env_id`` (pbrl_envs.benchmark.paper)."""
+    env = gym.make(env_id).unwrapped
+    found = {a: paper_result(a, env.task.name, env.teacher_config.name) for a in algos}
+    return {a: r for a, r in found.items() if r is not None}
+
+
 
 DIAGNOSTICS = ("trust_precision", "trust_recall", "flip_accuracy", "rational_agreement", "trusted_frac",
                "flipped_frac", "label_noise", "tau_lower", "rho")  # fmt: skip
@@ -128,7 +132,7 @@ def plot(by_algo: dict[str, list[dict[str, Any]]], path: Path, title: str) -> No
 
 def markdown(env_id: str, results: dict[str, Any]) -> str:
     """The results table, next to the paper's numbers."""
-    paper = PAPER.get(env_id, {})
+    paper = paper_cells(env_id, list(results))
     lines = [
         f"# RIME vs PEBBLE on `{env_id}`",
         "",
@@ -138,10 +142,10 @@ def markdown(env_id: str, results: dict[str, Any]) -> str:
     ]
     for algo, r in results.items():
         d = r["last_session_diagnostics"]
-        reference = paper.get(algo)
+        ref = paper.get(algo)
         lines.append(
             f"| {algo} | {len(r['seeds'])} | {r['mean']:.1f} ± {r['std']:.1f} "
-            f"| {f'{reference[0]:.0f} ± {reference[1]:.0f}' if reference else '-'} "
+            f"| {f'{ref.mean:g} ± {ref.std:g} ({ref.runs} runs, {ref.table})' if ref else '-'} "
             f"| {d['trust_precision']:.3f} | {d['trust_recall']:.3f} | {d['flip_accuracy']:.3f} "
             f"| {d['rational_agreement']:.3f} |"
         )
@@ -150,7 +154,7 @@ def markdown(env_id: str, results: dict[str, Any]) -> str:
         "Diagnostics are from each run's last feedback session, averaged over seeds; PEBBLE trusts every "
         "label, so its precision is one minus the label noise and its recall is 1.",
         f"Scale: here the `cpu` preset ({', '.join(str(s) for s in next(iter(results.values()))['steps'])} "
-        f"steps, SAC 2x256, batch 256); {paper.get('note', 'no paper reference for this cell')}.",
+        f"steps, SAC 2x256, batch 256); paper: 1M steps, SAC 2x1024, batch 1024.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -175,7 +179,8 @@ def main() -> None:
             for name in KEPT_FILES:
                 if (run["dir"] / name).exists():
                     shutil.copy(run["dir"] / name, target / name)
-    payload = {"env_id": env_id, "paper": PAPER.get(env_id), **results}
+    paper = {a: dataclasses.asdict(r) for a, r in paper_cells(env_id, list(results)).items()}
+    payload = {"env_id": env_id, "paper": paper, **results}
     (args.out / "results.json").write_text(json.dumps(payload, indent=2))
     (args.out / "results.md").write_text(markdown(env_id, results))
     plot(by_algo, args.out / "curves.png", f"{env_id}, cpu preset")

@@ -8,7 +8,7 @@ batch 1024 / 512, 1M env steps (500k for Walker and Cheetah in the official conf
 Example:
     >>> from pbrl_envs.benchmark.paper import paper_result
     >>> paper_result("rime", "Walker-walk", "mistake0.3")
-    PaperResult(mean=741.0, std=139.0, runs=5, table='component analysis (Table 6)')
+    PaperResult(mean=741.0, std=139.0, runs=5, table='the component-analysis table')
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ class PaperResult:
     table: str
 
 
-_COMPONENTS = "component analysis (Table 6)"
-_ROBUST = "robust training methods (Table 3)"
-_TEACHERS = "other teachers (Table 2)"
+_COMPONENTS = "the component-analysis table"
+_ROBUST = "the robust-training-methods table"
+_TEACHERS = "the other-teachers table"
 
 _TABLE: dict[tuple[str, str, str], PaperResult] = {}
 

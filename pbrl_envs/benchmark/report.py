@@ -58,10 +58,13 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     if not records:
         raise FileNotFoundError(f"{out} holds no finished cell (cells/*/record.json)")
     rng = np.random.default_rng(seed)
+    names = display_names(_algo_order(out, records))
+    records = [{**r, "cell": {**r["cell"], "algo": names[r["cell"]["algo"]]}} for r in records]
     groups = _group(records)
     envs = list(dict.fromkeys(r["cell"]["env_id"] for r in sorted(records, key=_env_order)))
-    algos = _algo_order(out, records)
+    algos = list(names.values())
     lines = _header(out, records)
+    lines += [f"`{short}` is `{full}`." for full, short in names.items() if short != full] + [""]
     lines += _final_table(groups, envs, algos)
     lines += _iqm_tables(groups, envs, algos, rng, repetitions)
     lines += _improvement_table(groups, envs, algos, rng, repetitions)
@@ -76,6 +79,23 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def display_names(algos: Sequence[str]) -> dict[str, str]:
+    """Short names for the report: ``module:attr`` and ``file.py:attr`` become ``attr`` where unambiguous.
+
+    Example:
+        >>> display_names(["rime", "examples/third_party_algorithm.py:PrefSAC"])
+        {'rime': 'rime', 'examples/third_party_algorithm.py:PrefSAC': 'PrefSAC'}
+    """
+    short = {a: a.rsplit(":", 1)[-1] for a in algos}
+    taken = list(short.values())
+
+    def name(algo: str) -> str:
+        s = short[algo]
+        return s if s == algo or (taken.count(s) == 1 and s not in algos) else algo
+
+    return {a: name(a) for a in algos}
 
 
 def _algo_order(out: Path, records: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -91,7 +91,7 @@ def test_diagnostics_and_the_paper_numbers(report):
     assert row(text, "Denoising", "| PbRL/Walker-walk-mistake0.3-v0 | rime | 4 | 0.650 |")  # trusted_frac
     line = row(text, "Next to the paper", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
     assert "675.0 ± 170.8 (4 seeds, preset cpu, 1,000 steps)" in line
-    assert "741 ± 139 (5 runs, component analysis (Table 6))" in line
+    assert "741 ± 139 (5 runs, the component-analysis table)" in line
     assert "749 ± 123" in row(text, "Next to the paper", "| PbRL/Walker-walk-mistake0.1-v0 | pebble |")
     assert paper.paper_result("sac", "Walker-walk", "mistake0.1") is None
 

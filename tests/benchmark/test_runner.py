@@ -18,7 +18,7 @@ from bench_helpers import FAST_ENV, target
 
 import pbrl_envs
 from pbrl_envs import Evaluator
-from pbrl_envs.benchmark import algorithm, cell, registry, schedule, sweep
+from pbrl_envs.benchmark import algorithm, cell, paper, registry, report, sac, schedule, sweep
 from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell
 from pbrl_envs.benchmark.sweep import Sweep, cell_state, load_records, parse_seeds
 
@@ -29,7 +29,7 @@ RIME_PLAN = RunPlan(preset="smoke", steps=800, eval_every=400, eval_episodes=1)
 """Long enough for the smoke preset's pre-training (500 steps) and one feedback session."""
 
 
-@pytest.mark.parametrize("module", [algorithm, cell, registry, schedule, sweep])
+@pytest.mark.parametrize("module", [algorithm, cell, paper, registry, report, sac, schedule, sweep])
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
