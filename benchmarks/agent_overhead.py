@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -126,6 +127,7 @@ def main() -> None:
         print(f"    {name:<26} {seconds:8.2f} s  {100 * seconds / rime_seconds:5.1f} %")
     if args.out is not None:
         result = {
+            "command": "python benchmarks/agent_overhead.py " + " ".join(sys.argv[1:]),
             "env": args.env, "preset": args.preset, "algo": args.algo, "steps": args.steps, "seed": args.seed,
             "threads": torch.get_num_threads(), "parallel": args.parallel, "sac_seconds": sac_seconds,
             "rime_seconds": rime_seconds, "ratio": rime_seconds / sac_seconds, "parts_seconds": parts,

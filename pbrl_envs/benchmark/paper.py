@@ -35,7 +35,7 @@ _TABLE: dict[tuple[str, str, str], PaperResult] = {}
 
 def _add(table: str, runs: int, task: str, teacher: str, rows: dict[str, tuple[float, float]]) -> None:
     for algo, (mean, std) in rows.items():
-        _TABLE[(algo, task, teacher)] = PaperResult(mean, std, runs, table)
+        _TABLE[(algo, task, teacher)] = PaperResult(float(mean), float(std), runs, table)
 
 
 # Component analysis: WS / tau_lower / tau_upper switches, 5 runs.
