@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import time
 from collections.abc import Sequence
@@ -162,14 +163,21 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.corrcoef(rx, ry)[0, 1])
 
 
+@functools.cache
+def reward_config(task: str, algo: str, overrides: tuple[tuple[str, object], ...]) -> RIMEConfig:
+    """The ``cpu`` preset of ``algo`` resolved for ``task``, with ``overrides`` (made once per pair)."""
+    env = gym.make(pbrl_envs.env_id(task, "oracle")).unwrapped
+    config = resolve(RIMEConfig.preset("cpu", algo), env.task, env.protocol, env.feedback_left)
+    env.close()
+    return config.override(dict(overrides))
+
+
 def train_and_score(
     pool: Pool, task: str, algo: str, eps: float, seed: int, labels: int, per_session: int,
     held_out_pairs: int, overrides: dict,
 ) -> dict[str, float]:  # fmt: skip
     """Train one method's reward model on ``labels`` noisy labels and score it on held-out data."""
-    env = gym.make(pbrl_envs.env_id(task, "oracle")).unwrapped
-    config = resolve(RIMEConfig.preset("cpu", algo), env.task, env.protocol, env.feedback_left)
-    config = config.override(overrides)
+    config = reward_config(task, algo, tuple(sorted(overrides.items())))
     streams = np.random.SeedSequence([seed, int(eps * 1000)]).spawn(3)
     rng = np.random.default_rng(streams[0])
     generator = torch.Generator().manual_seed(int(streams[1].generate_state(1)[0]))

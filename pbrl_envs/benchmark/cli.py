@@ -139,7 +139,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _status(out: Path) -> int:
     definition = json.loads((out / "sweep.json").read_text())
-    plan = RunPlan(**{**definition["plan"], "overrides": definition["plan"]["overrides"]})
+    plan = RunPlan(**definition["plan"])
     sweep = Sweep(definition["algos"], definition["envs"], definition["seeds"], plan)
     counts: dict[str, int] = {}
     for cell in sweep.cells:

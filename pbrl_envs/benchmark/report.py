@@ -69,7 +69,7 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     lines += _iqm_tables(groups, envs, algos, rng, repetitions)
     lines += _improvement_table(groups, envs, algos, rng, repetitions)
     lines += _diagnostics_table(groups, envs, algos)
-    lines += _paper_table(groups, envs, algos)
+    lines += _paper_table(groups)
     from pbrl_envs.benchmark.figures import plot_curves, plot_final_vs_error_rate
 
     lines += ["## Figures", "", "![learning curves](curves.png)", "", "![final vs error rate]"
@@ -240,7 +240,7 @@ def _diagnostics_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str
             "|---|---|---|" + "---|" * len(_DIAGNOSTICS), *rows, ""]  # fmt: skip
 
 
-def _paper_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
+def _paper_table(groups: Mapping) -> list[str]:
     rows = []
     for (env, algo), runs in groups.items():
         found = paper_result(algo, runs[0]["task"], runs[0]["teacher"])
