@@ -19,11 +19,14 @@ from rime_agent.algorithms import ALGORITHMS, Algorithm
 from rime_agent.config import (
     DenoiseConfig,
     FeedbackConfig,
+    MRNConfig,
     PretrainConfig,
     RewardModelConfig,
     RIMEConfig,
     RunConfig,
+    RUNEConfig,
     SACConfig,
+    SURFConfig,
     WarmStartConfig,
 )
 from rime_agent.presets import PRESETS
@@ -37,10 +40,13 @@ __all__ = [
     "Algorithm",
     "DenoiseConfig",
     "FeedbackConfig",
+    "MRNConfig",
     "PretrainConfig",
     "RIMEConfig",
+    "RUNEConfig",
     "RewardModelConfig",
     "RunConfig",
     "SACConfig",
+    "SURFConfig",
     "WarmStartConfig",
 ]

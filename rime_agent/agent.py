@@ -37,6 +37,8 @@ from stable_baselines3.common.utils import get_device
 from tqdm.auto import tqdm
 
 from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig
+from rime_agent.baselines import mrn, rune
+from rime_agent.baselines.surf import SURF, UnlabelledPairs
 from rime_agent.config import RIMEConfig
 from rime_agent.diagnostics import session_diagnostics
 from rime_agent.intrinsic import StateEntropyReward
@@ -121,12 +123,20 @@ class RIME:
         )  # fmt: skip
         self.buffer = self.model.replay_buffer
         self.buffer.label_chunk = cfg.reward.relabel_chunk
-        self.reward_model, self.trainer = build_reward_learner(cfg, obs_dim, act_dim, self.torch_gen)
+        margin = cfg.surf.margin if cfg.surf.enabled else 0
+        self.window = (margin, self.pbrl.segment_length + 2 * margin)
+        """Steps stored before each queried segment, and per stored segment (SURF keeps a margin)."""
+        self.surf = SURF(cfg.surf, UnlabelledPairs(self.buffer, self.window[1])) if cfg.surf.enabled else None
+        self.reward_model, self.trainer = build_reward_learner(
+            cfg, obs_dim, act_dim, self.torch_gen, self.surf
+        )
         self.reward_model.to(self.device)
         self.intrinsic = StateEntropyReward(
             cfg.pretrain.knn_k, cfg.pretrain.knn_chunk, cfg.pretrain.log_distance, cfg.warm_start.delta
         )
-        self.data = PreferenceDataset(self.pbrl.segment_length, obs_dim, act_dim)
+        self.data = PreferenceDataset(self.window[1], obs_dim, act_dim)
+        self.last_training: tuple[np.ndarray, np.ndarray] | None = None
+        """The last session's (trained-on mask, flipped mask) over the labels (MRN's outer loss uses it)."""
         self.timers = Timers()
         self.step = self.episode = self.sessions = self.feedback_asked = 0
         self.next_session, self.next_checkpoint = self.pretrain_end, cfg.run.checkpoint_every
@@ -232,8 +242,10 @@ class RIME:
         self.warm_batch = (obs, actions, reward)
         return reward
 
-    def _label(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    def _label(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         with self.timers("label"):
+            if self.config.rune.enabled:
+                return self.reward_model.predict_mean_std(obs, actions, self.config.reward.relabel_chunk)
             return self.reward_model.predict_rewards(obs, actions, self.config.reward.relabel_chunk)
 
     def _end_pretraining(self) -> None:
@@ -244,6 +256,8 @@ class RIME:
             self.buffer.relabel()
 
     def _update(self) -> None:
+        if self.step > self.pretrain_end:
+            self._baseline_steps()
         with self.timers("sac_update"):
             self.model.train(gradient_steps=1, batch_size=self.config.sac.batch_size)
         if self.step <= self.pretrain_end and self.config.warm_start.enabled and self.warm_batch is not None:
@@ -252,6 +266,34 @@ class RIME:
             self.recent["train/warm_start_loss"].append(loss)
         self.warm_batch = None
 
+    def _baseline_steps(self) -> None:
+        """RUNE's bonus weight for this step, and MRN's bi-level update when one is due."""
+        cfg = self.config
+        if cfg.rune.enabled:
+            self.buffer.bonus_weight = rune.bonus_weight(self.step, cfg.rune.beta_init, cfg.rune.decay)
+        asking = self.feedback_asked < cfg.feedback.total or not cfg.mrn.while_feedback
+        if cfg.mrn.enabled and self.step % cfg.mrn.every == 0 and len(self.data) and asking:
+            with self.timers("mrn"):
+                self.recent.setdefault("train/mrn_outer_loss", []).append(self._bilevel_update())
+            with self.timers("relabel"):
+                self.buffer.relabel()
+
+    def _bilevel_update(self) -> float:
+        """MRN's update on the newest labelled pairs (with the discriminator: its trusted, flipped labels)."""
+        newest = np.arange(max(0, len(self.data) - self.config.mrn.outer_batch), len(self.data))
+        labels = self.data.labels[newest]
+        if self.last_training is not None and self.trainer.discriminator.active:
+            used, flipped = (mask[newest] for mask in self.last_training)
+            newest, labels = newest[used], np.where(flipped[used], 1.0 - labels[used], labels[used])
+        if len(newest) == 0:
+            return math.nan
+        first = tuple(torch.as_tensor(a[newest, 0], device=self.device) for a in self.data.pairs)
+        return mrn.bilevel_update(
+            self.model, self.reward_model, self.trainer.optimizer,
+            self.buffer.sample(self.config.sac.batch_size), first,  # type: ignore[arg-type]
+            torch.as_tensor(labels, device=self.device), self.config.mrn.outer_weight,
+        )  # fmt: skip
+
     # ----------------------------------------------------------------------------- feedback
     def _feedback_session(self) -> None:
         cfg = self.config.feedback
@@ -259,8 +301,8 @@ class RIME:
         count = min(cfg.per_session, cfg.total - self.feedback_asked, self.pbrl.feedback_left)
         with self.timers("queries"):
             rows, step_ids, episodes = self.buffer.chronological()
-            h = self.pbrl.segment_length
-            starts = segment_starts(step_ids, episodes, h, self.pbrl.oldest_step_id, cfg.recent_episodes)
+            margin, length = self.window
+            starts = segment_starts(step_ids, episodes, length, self.pbrl.oldest_step_id, cfg.recent_episodes)
             sampling = "uniform" if self.sessions == 0 and cfg.first_session_uniform else cfg.sampling
             factor = 1 if sampling == "uniform" else cfg.candidate_factor
             p0, p1 = draw_pairs(starts, count * factor, self.query_rng)
@@ -269,12 +311,16 @@ class RIME:
             segments = self._segments(rows, p0) + self._segments(rows, p1)
             logits = None if sampling == "uniform" else self.reward_model.pair_logits(segments)
             pick = choose(sampling, logits, count).numpy()
-            feedback = self.pbrl.query(step_ids[p0[pick]], step_ids[p1[pick]])
+            feedback = self.pbrl.query(step_ids[p0[pick] + margin], step_ids[p1[pick] + margin])
+            if self.surf is not None:
+                unlabelled = count * self.config.surf.unlabelled_ratio
+                self.surf.pool.add(*draw_pairs(starts, unlabelled, self.query_rng))
         self.feedback_asked += len(feedback)
         self.data.add(*(s[pick] for s in segments), feedback.labels, feedback.query_ids, feedback.starts0,
                       feedback.starts1)  # fmt: skip
         with self.timers("reward_training"):
             stats = self.trainer.train_session(self.data)
+        self.last_training = (stats.used, stats.flipped)
         with self.timers("relabel"):
             self.buffer.relabel()
         self.sessions += 1
@@ -284,15 +330,24 @@ class RIME:
             "skipped": int(np.isnan(feedback.labels).sum()), "labels": len(self.data), "epochs": stats.epochs,
             "loss": stats.loss, "rho": math.nan if (rho := self.trainer.discriminator.rho) is None else rho,
             "s_kl": self.trainer.discriminator.s_kl, "adt_drop": stats.drop,
-            **session_diagnostics(self.pbrl, self.data, stats, probs),
+            **session_diagnostics(self.pbrl, self.data, stats, probs), **self._baseline_diagnostics(),
         }  # fmt: skip
         if self.run is not None:
             self.run.sessions.append(row)
             self.run.scalars("session", self.step, row)
 
+    def _baseline_diagnostics(self) -> dict[str, Any]:
+        """SURF's confident fraction, RUNE's bonus weight (columns only for the baselines that are on)."""
+        row: dict[str, Any] = {}
+        if self.surf is not None:
+            row.update(surf_confident=self.surf.confident, surf_unlabelled=len(self.surf.pool))
+        if (cfg := self.config.rune).enabled:
+            row["rune_beta"] = rune.bonus_weight(self.step, cfg.beta_init, cfg.decay)
+        return row
+
     def _segments(self, rows: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Observations and actions ``(C, H, dim)`` of the segments at chronological ``positions``."""
-        ring = rows[positions[:, None] + np.arange(self.pbrl.segment_length)]
+        """Observations and actions ``(C, L, dim)`` of the stored segments at chronological ``positions``."""
+        ring = rows[positions[:, None] + np.arange(self.window[1])]
         return self.buffer.observations[ring, 0], self.buffer.actions[ring, 0]
 
     # ------------------------------------------------------------------------ schedule and files

@@ -1,8 +1,15 @@
-"""The named algorithm variants: RIME, PEBBLE, the paper's component ablations and robust-training baselines.
+"""The named algorithm variants: RIME, PEBBLE, the ablations, the robust-training and the PbRL baselines.
 
 Every variant is the same agent with different switches; ``ALGORITHMS[name].overrides`` are the config
 fields it sets (dotted ``section.field`` keys). The module-level factories (``rime``, ``pebble``, ...) are
 what the ``pbrl_envs.algorithms`` entry-point group points at.
+
+The paper's other PbRL baselines (SURF, RUNE, MRN; :mod:`rime_agent.baselines`) are switches on the same
+pipeline, and each combines with RIME where the two mechanisms touch different things: ``rune+rime``
+(the bonus changes SAC's reward, the discriminator the reward model's labels), ``mrn+rime`` (the
+discriminator's trusted and flipped labels feed MRN's outer loss too) and ``surf+rime`` (the discriminator
+judges the teacher's labels only: SURF's pseudo-labels are the model's own confident predictions, whose KL
+to the model is small by construction, so filtering them would be circular).
 
 Example:
     >>> from rime_agent.algorithms import ALGORITHMS
@@ -46,12 +53,14 @@ def _switches(ws: bool, lower: bool, upper: bool) -> dict[str, Any]:
 
 
 _PEBBLE = _switches(False, False, False)
+_RIME = _switches(True, True, True)
+_SURF, _RUNE, _MRN = {"surf.enabled": True}, {"rune.enabled": True}, {"mrn.enabled": True}
 
 _TABLE: tuple[Algorithm, ...] = (
     Algorithm(
         "rime",
         "RIME: warm start + denoising discriminator (lower and upper bound)",
-        _switches(True, True, True),
+        _RIME,
     ),
     Algorithm(
         "pebble", "PEBBLE: RIME with all three switches off (critic reset after pre-training)", _PEBBLE
@@ -76,7 +85,15 @@ _TABLE: tuple[Algorithm, ...] = (
         "baseline: PEBBLE + label smoothing (r = 0.1)",
         {**_PEBBLE, "reward.loss": "label_smoothing"},
     ),
-)
+    Algorithm("surf", "baseline: SURF, PEBBLE + pseudo-labels and temporal cropping", {**_PEBBLE, **_SURF}),
+    Algorithm("rune", "baseline: RUNE, PEBBLE + the ensemble-std exploration bonus", {**_PEBBLE, **_RUNE}),
+    Algorithm("mrn", "baseline: MRN, PEBBLE + the bi-level reward update", {**_PEBBLE, **_MRN}),
+    Algorithm("surf+rime", "RIME + SURF (the discriminator judges the labels, not the pseudo-labels)",
+              {**_RIME, **_SURF}),
+    Algorithm("rune+rime", "RIME + RUNE's exploration bonus", {**_RIME, **_RUNE}),
+    Algorithm("mrn+rime", "RIME + MRN (the outer loss on the discriminator's trusted, flipped labels)",
+              {**_RIME, **_MRN}),
+)  # fmt: skip
 
 ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({a.name: a for a in _TABLE})
 """Every ``--algo`` value by name."""
@@ -98,7 +115,7 @@ def _factory(name: str) -> Callable[..., RIME]:
             rime_config = (config if config is not None else RIMEConfig.preset("cpu")).with_algo(name)
         return RIME(env, rime_config, seed=seed, **kwargs)
 
-    make.__name__ = name.replace("-", "_")
+    make.__name__ = name.replace("-", "_").replace("+", "_")
     make.__doc__ = f"""Build the ``{name}`` agent: {ALGORITHMS[name].description}.
 
     ``config`` is a :class:`RIMEConfig` (default: the ``cpu`` preset), or the benchmark runner's
@@ -127,3 +144,9 @@ pebble_adt = _factory("pebble-adt")
 pebble_mae = _factory("pebble-mae")
 pebble_tce = _factory("pebble-tce")
 pebble_ls = _factory("pebble-ls")
+surf = _factory("surf")
+rune = _factory("rune")
+mrn = _factory("mrn")
+surf_rime = _factory("surf+rime")
+rune_rime = _factory("rune+rime")
+mrn_rime = _factory("mrn+rime")

@@ -4,6 +4,8 @@
   (the k-NN state entropy against every state in the buffer).
 - Afterwards ``labeller`` is set: :meth:`relabel` rewrites every stored reward with r_hat after each feedback
   session, and transitions added since are labelled in one batch when a sampled batch first needs one.
+  A labeller may also return a per-transition bonus (RUNE's ensemble std): it is stored next to the
+  reward, and a sampled batch's reward is ``reward + bonus_weight * bonus``.
 
 Each row also records the env's step id and the agent's episode number, so segments can be named by
 step id and must lie inside one episode.
@@ -37,8 +39,8 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
-Labeller = Callable[[np.ndarray, np.ndarray], np.ndarray]
-"""``(obs (N, obs_dim), act (N, act_dim)) -> rewards (N,)``."""
+Labeller = Callable[[np.ndarray, np.ndarray], "np.ndarray | tuple[np.ndarray, np.ndarray]"]
+"""``(obs (N, obs_dim), act (N, act_dim)) -> rewards (N,)``, or ``(rewards (N,), bonus (N,))``."""
 SampleReward = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 """``(batch obs (B, obs_dim), batch actions (B, act_dim), all stored obs (N, obs_dim)) -> rewards (B,)``."""
 
@@ -47,6 +49,7 @@ _ARRAYS = (
     "next_observations",
     "actions",
     "rewards",
+    "bonus",
     "dones",
     "timeouts",
     "step_ids",
@@ -86,6 +89,9 @@ class PbRLReplayBuffer(ReplayBuffer):
         )
         self.step_ids = np.full(self.buffer_size, -1, dtype=np.int64)
         self.episodes = np.full(self.buffer_size, -1, dtype=np.int64)
+        self.bonus = np.zeros(self.buffer_size, dtype=np.float32)
+        self.bonus_weight = 0.0
+        """Weight of the stored bonus in sampled rewards (RUNE's beta_t; 0: no bonus)."""
         self.rng = np.random.default_rng(seed)
         self.sample_reward: SampleReward | None = None
         self.labeller: Labeller | None = None
@@ -142,7 +148,10 @@ class PbRLReplayBuffer(ReplayBuffer):
         assert self.labeller is not None
         for i in range(0, len(rows), self.label_chunk):
             chunk = rows[i : i + self.label_chunk]
-            self.rewards[chunk, 0] = self.labeller(self.observations[chunk, 0], self.actions[chunk, 0])
+            labels = self.labeller(self.observations[chunk, 0], self.actions[chunk, 0])
+            if isinstance(labels, tuple):
+                labels, self.bonus[chunk] = labels
+            self.rewards[chunk, 0] = labels
 
     def label_new(self) -> None:
         """Label the transitions added since the last (re)labelling."""
@@ -171,6 +180,8 @@ class PbRLReplayBuffer(ReplayBuffer):
         obs = self.to_torch(self.observations[batch_inds, 0])
         actions = self.to_torch(self.actions[batch_inds, 0])
         rewards = self.to_torch(self.rewards[batch_inds, 0])
+        if self.bonus_weight:
+            rewards = rewards + self.bonus_weight * self.to_torch(self.bonus[batch_inds])
         if self.sample_reward is not None:
             stored = torch.as_tensor(self.observations[: len(self), 0], device=self.device)
             rewards = self.sample_reward(obs, actions, stored)
@@ -194,6 +205,7 @@ class PbRLReplayBuffer(ReplayBuffer):
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         """Restore :meth:`state_dict` into a buffer of the same capacity (the same rows sample the same)."""
         n = len(state["step_ids"])
+        state = {"bonus": np.zeros(n, np.float32), **state}  # checkpoints from before RUNE have none
         if n > self.buffer_size or (n == self.buffer_size) != bool(state["counters"][1]):
             raise ValueError(f"saved buffer holds {n} transitions, this one has capacity {self.buffer_size}")
         for name in _ARRAYS:

@@ -44,6 +44,10 @@ def _set_rng_state(rng: np.random.Generator, state: str) -> None:
     rng.bit_generator.state = json.loads(state)
 
 
+def _tensors(arrays: tuple[np.ndarray, ...]) -> list[torch.Tensor]:
+    return [torch.from_numpy(a) for a in arrays]
+
+
 def agent_state(agent: RIME) -> dict[str, Any]:
     """Everything of ``agent`` that changes during training, except the buffer, labels and envs."""
     return {
@@ -59,6 +63,8 @@ def agent_state(agent: RIME) -> dict[str, Any]:
         "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
         "timers": agent.timers.state_dict(),
         "eval_started": agent.evaluator is not None and agent.evaluator.started,
+        "last_training": None if agent.last_training is None else _tensors(agent.last_training),
+        "unlabelled": None if agent.surf is None else agent.surf.pool.state_dict(),
     }
 
 
@@ -95,6 +101,10 @@ def load_checkpoint(agent: RIME, folder: Path) -> None:
     if state["cuda_rng"] and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda_rng"])
     agent.timers.load_state_dict(state["timers"])
+    if state.get("last_training") is not None:
+        agent.last_training = tuple(m.numpy() for m in state["last_training"])  # type: ignore[assignment]
+    if agent.surf is not None:
+        agent.surf.pool.load_state_dict(state["unlabelled"])
     with np.load(folder / "buffer.npz") as data:
         agent.buffer.load_state_dict(dict(data))
     with np.load(folder / "preferences.npz") as data:

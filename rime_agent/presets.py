@@ -73,6 +73,23 @@ PRESETS: Mapping[str, Mapping[str, Any]] = {
 _SAC_LEARNING_RATE = {"Walker-walk": 5e-4, "Cheetah-run": 1e-3, "Quadruped-walk": 1e-4}
 """The paper's SAC table; other dm_control tasks use Walker's rate."""
 
+SURF_THRESHOLD = {"Cheetah-run": 0.999, "Sweep-into": 0.999}
+"""The paper's SURF table: tau per task; every other task 0.99."""
+RUNE_DECAY = {"Walker-walk": 1e-3, "Sweep-into": 1e-5, "Hammer": 1e-5}
+"""The paper's RUNE table: rho per task (tuned over 1e-3, 1e-4, 1e-5); every other task 1e-4."""
+MRN_EVERY = {"Walker-walk": 1000, "Quadruped-walk": 3000, "Sweep-into": 10_000}
+"""The paper's MRN table: bi-level updating frequency N per task; every other task 5000."""
+
+
+def baseline_defaults(task: TaskSpec) -> dict[str, Any]:
+    """The paper's SURF, RUNE and MRN values for ``task`` (tasks outside its tables get the common value)."""
+    return {
+        "surf.threshold": SURF_THRESHOLD.get(task.name, 0.99),
+        "surf.unlabelled_ratio": 10 if task.source == "metaworld" else 100,
+        "rune.decay": RUNE_DECAY.get(task.name, 1e-4),
+        "mrn.every": MRN_EVERY.get(task.name, 5000),
+    }
+
 
 def domain_defaults(task: TaskSpec) -> dict[str, Any]:
     """The paper's per-domain values for ``task`` (DMControl or Meta-World; other suites: noted below).
@@ -117,6 +134,7 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
     fill: dict[str, Any] = {}
     defaults = {
         **domain_defaults(task),
+        **baseline_defaults(task),
         "pretrain.seed_steps": protocol.seed_steps,
         "pretrain.unsupervised_steps": protocol.unsupervised_steps,
         "feedback.total": env_budget,

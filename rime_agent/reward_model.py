@@ -115,9 +115,18 @@ class RewardEnsemble(nn.Module):
     @torch.no_grad()
     def predict_rewards(self, obs: np.ndarray, act: np.ndarray, chunk: int = 65536) -> np.ndarray:
         """The ensemble-mean reward ``(N,)`` float32 of transitions ``(N, obs_dim), (N, act_dim)``."""
-        out = np.empty(len(obs), dtype=np.float32)
+        return self.predict_mean_std(obs, act, chunk)[0]
+
+    @torch.no_grad()
+    def predict_mean_std(
+        self, obs: np.ndarray, act: np.ndarray, chunk: int = 65536
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and population std over the members of the rewards of ``(N, .)`` transitions: two ``(N,)``."""
+        mean, std = np.empty(len(obs), dtype=np.float32), np.empty(len(obs), dtype=np.float32)
         for i in range(0, len(obs), chunk):
             o = torch.as_tensor(obs[i : i + chunk], device=self.device).float()
             a = torch.as_tensor(act[i : i + chunk], device=self.device).float()
-            out[i : i + chunk] = self(o, a).mean(dim=0).cpu().numpy()
-        return out
+            rewards = self(o, a)
+            mean[i : i + chunk] = rewards.mean(dim=0).cpu().numpy()
+            std[i : i + chunk] = rewards.std(dim=0, unbiased=False).cpu().numpy()
+        return mean, std

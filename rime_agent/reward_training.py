@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from rime_agent import losses
+from rime_agent.baselines.surf import SURF
 from rime_agent.denoise import Discriminator, training_labels
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.reward_model import RewardEnsemble
@@ -81,6 +82,7 @@ class RewardTrainer:
         adt: Drop the largest-loss fraction of each minibatch (adaptive denoising training).
         adt_drop_rate: ADT's drop-fraction growth per epoch.
         adt_drop_max: ADT's largest drop fraction.
+        surf: SURF's cropping and pseudo-label loss, added to every minibatch (``None``: off).
     """
 
     def __init__(
@@ -99,6 +101,7 @@ class RewardTrainer:
         adt: bool = False,
         adt_drop_rate: float = 0.003,
         adt_drop_max: float = 0.3,
+        surf: SURF | None = None,
     ) -> None:
         self.model, self.discriminator, self.generator = model, discriminator, generator
         self.optimizer = torch.optim.Adam(model.parameters(), lr=learning_rate)
@@ -110,6 +113,7 @@ class RewardTrainer:
             smoothing,
         )
         self.adt, self.adt_drop_rate, self.adt_drop_max = adt, adt_drop_rate, adt_drop_max
+        self.surf = surf
         self.epochs = 0
         """Reward-training epochs so far in the run: the ``t`` of beta_t and of ADT's schedule."""
 
@@ -175,12 +179,16 @@ class RewardTrainer:
         for start in range(0, m, self.batch_size):
             idx = order[:, start : start + self.batch_size]  # (E, B)
             rows = idx.numpy()
+            crop = (None, None) if self.surf is None else self.surf.crop(idx.shape, self.generator)
 
-            def returns(obs: np.ndarray, act: np.ndarray, rows: np.ndarray = rows) -> torch.Tensor:
+            def returns(
+                obs: np.ndarray, act: np.ndarray, crop: torch.Tensor | None, rows: np.ndarray = rows
+            ) -> torch.Tensor:
                 x = torch.from_numpy(obs[rows]).to(device), torch.from_numpy(act[rows]).to(device)
-                return self.model.forward_each(*x).sum(dim=-1)  # (E, B): each member's own minibatch
+                rewards = self.model.forward_each(*x)  # (E, B, H): each member's own minibatch
+                return (rewards if crop is None else rewards * crop.to(device)).sum(dim=-1)
 
-            logits = returns(obs1, act1) - returns(obs0, act0)
+            logits = returns(obs1, act1, crop[1]) - returns(obs0, act0, crop[0])
             y = targets[idx].to(device)
             per_sample = losses.preference_loss(self.loss, logits, y, self.tce_order, self.smoothing)
             if drop > 0:
@@ -190,6 +198,9 @@ class RewardTrainer:
                 keep = torch.ones_like(per_sample, dtype=torch.bool)
             kept[rows[0][keep[0].cpu().numpy()]] = True
             member_loss = (per_sample * keep).sum(dim=1) / keep.sum(dim=1).clamp_min(1)
+            if self.surf is not None:
+                unlabelled = self.surf.unlabelled_loss(self.model, idx.shape[1], self.generator)
+                member_loss = member_loss + self.surf.config.loss_weight * unlabelled
             self.optimizer.zero_grad()
             member_loss.sum().backward()
             self.optimizer.step()
@@ -219,9 +230,9 @@ class RewardTrainer:
 
 
 def build_reward_learner(
-    config: RIMEConfig, obs_dim: int, act_dim: int, generator: torch.Generator
+    config: RIMEConfig, obs_dim: int, act_dim: int, generator: torch.Generator, surf: SURF | None = None
 ) -> tuple[RewardEnsemble, RewardTrainer]:
-    """The reward ensemble and its trainer (with the discriminator) as ``config`` describes them.
+    """The reward ensemble and its trainer (with the discriminator, and SURF's loss if given).
 
     The agent builds its reward learning with this, and so does ``benchmarks/reward_robustness.py``,
     so that the benchmark trains exactly what the agent trains.
@@ -235,6 +246,6 @@ def build_reward_learner(
     )
     trainer = RewardTrainer(
         model, discriminator, generator, r.learning_rate, r.batch_size, r.max_epochs, r.min_epochs,
-        r.stop_accuracy, r.loss, r.tce_order, r.smoothing, d.adt, d.adt_drop_rate, d.adt_drop_max,
+        r.stop_accuracy, r.loss, r.tce_order, r.smoothing, d.adt, d.adt_drop_rate, d.adt_drop_max, surf,
     )  # fmt: skip
     return model, trainer

@@ -27,12 +27,14 @@ from typing import Any
 METRIC_COLUMNS = (
     "step", "phase", "episodes", "steps_per_second", "feedback_used", "labels", "train/episode_return",
     "train/actor_loss", "train/critic_loss", "train/ent_coef", "train/warm_start_loss",
+    "train/mrn_outer_loss",
 )  # fmt: skip
 EVAL_COLUMNS = ("step", "metric", "value")
 SESSION_COLUMNS = (
     "session", "step", "asked", "skipped", "labels", "sampling", "epochs", "loss", "train_accuracy",
     "tau_lower", "rho", "s_kl", "beta", "adt_drop", "trusted_frac", "flipped_frac", "rational_agreement",
-    "label_noise", "trust_precision", "trust_recall", "flip_accuracy",
+    "label_noise", "trust_precision", "trust_recall", "flip_accuracy", "surf_confident", "surf_unlabelled",
+    "rune_beta",
 )  # fmt: skip
 CHECKPOINT = "checkpoint"
 

@@ -47,6 +47,7 @@ def time_parts(totals: dict[str, float]) -> dict[str, float]:
         "knn": totals.get("knn", 0.0),
         "warm_start": totals.get("warm_start", 0.0),
         "reward_training": totals.get("reward_training", 0.0),
+        "mrn_bilevel": totals.get("mrn", 0.0),
         "relabel_sessions": totals.get("relabel", 0.0),
         "label_new_transitions": label_new,
         "queries": totals.get("queries", 0.0),

@@ -1,7 +1,8 @@
 """The RIME paper's per-cell results (Cheng et al., ICML 2024), for reports to put next to ours.
 
-Only cells the paper reports for one task and one teacher are here (its main table averages over five
-error rates, so it has none). Scale of the paper's runs: SAC 2x1024 (DMControl) / 3x256 (Meta-World),
+:func:`paper_result` has the cells the paper reports for one task and one teacher; :func:`paper_average`
+has its main table, which averages each algorithm over the five error rates of a task (10 runs each), the
+only place SURF, RUNE and MRN appear. Scale of the paper's runs: SAC 2x1024 (DMControl) / 3x256 (Meta-World),
 batch 1024 / 512, 1M env steps (500k for Walker and Cheetah in the official configs), the feedback of its
 "feedback amount" table; the run counts are given per table.
 
@@ -9,6 +10,8 @@ Example:
     >>> from pbrl_envs.benchmark.paper import paper_result
     >>> paper_result("rime", "Walker-walk", "mistake0.3")
     PaperResult(mean=741.0, std=139.0, runs=5, table='the component-analysis table')
+    >>> paper_average("surf", "Walker-walk")
+    PaperResult(mean=211.28, std=195.25, runs=10, table='the main table (mean over 5 error rates)')
 """
 
 from __future__ import annotations
@@ -81,3 +84,27 @@ for _task, _rows in (
 def paper_result(algo: str, task: str, teacher: str) -> PaperResult | None:
     """The paper's result for ``algo`` (a rime_agent name) on ``task`` with ``teacher``, or ``None``."""
     return _TABLE.get((algo, task, teacher))
+
+
+_MAIN = "the main table (mean over 5 error rates)"
+_AVERAGES: dict[tuple[str, str], PaperResult] = {}
+_MAIN_TASKS = ("Walker-walk", "Cheetah-run", "Quadruped-walk", "Button-press", "Sweep-into", "Hammer")
+MAIN_TABLE_ERROR_RATES = (0.1, 0.15, 0.2, 0.25, 0.3)
+"""The error rates the main table averages over (its learning-curve figures' columns)."""
+
+for _algo, _v in (
+    ("pebble", (692.05, 192.67, 604.77, 126.63, 208.66, 106.81, 50.07, 29.53, 19.09, 29.82, 26.22, 32.08)),
+    ("surf", (211.28, 195.25, 341.43, 178.10, 125.51, 40.15, 42.60, 27.55, 16.04, 22.86, 11.43, 22.76)),
+    ("rune", (584.06, 271.84, 424.17, 205.16, 152.66, 131.43, 27.04, 18.89, 15.02, 19.18, 12.14, 19.30)),
+    ("mrn", (537.40, 281.36, 538.74, 169.63, 139.65, 88.24, 43.48, 30.58, 14.74, 22.89, 6.35, 9.55)),
+    ("rime", (837.79, 133.49, 602.18, 96.10, 415.52, 180.74, 85.70, 22.92, 51.96, 42.90, 42.28, 42.31)),
+):
+    for _i, _task in enumerate(
+        ("Walker-walk", "Cheetah-run", "Quadruped-walk", "Button-press", "Sweep-into", "Hammer")
+    ):
+        _AVERAGES[(_algo, _task)] = PaperResult(_v[2 * _i], _v[2 * _i + 1], 10, _MAIN)
+
+
+def paper_average(algo: str, task: str) -> PaperResult | None:
+    """The main table's result (mean over the mistake teacher's five error rates) or ``None``."""
+    return _AVERAGES.get((algo, task))

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from pbrl_envs.benchmark.paper import paper_result
+from pbrl_envs.benchmark.paper import MAIN_TABLE_ERROR_RATES, paper_average, paper_result
 from pbrl_envs.benchmark.stats import (
     iqm,
     mean_and_std,
@@ -70,6 +70,7 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     lines += _improvement_table(groups, envs, algos, rng, repetitions)
     lines += _diagnostics_table(groups, envs, algos)
     lines += _paper_table(groups)
+    lines += _paper_average_table(groups)
     from pbrl_envs.benchmark.figures import plot_curves, plot_final_vs_error_rate
 
     lines += ["## Figures", "", "![learning curves](curves.png)", "", "![final vs error rate]"
@@ -258,3 +259,29 @@ def _paper_table(groups: Mapping) -> list[str]:
             "(512), for 500k-1M env steps; a `cpu`-preset run is [256, 256], batch 256, 120k steps, with the "
             "same label budget compressed into fewer steps. Expect lower returns; compare the ordering.", "",
             "| env | algo | ours | paper |", "|---|---|---|---|", *sorted(rows), ""]  # fmt: skip
+
+
+def _paper_average_table(groups: Mapping) -> list[str]:
+    """Ours pooled over a task's mistake-teacher cells, next to the paper's main table (SURF, RUNE, MRN)."""
+    pooled: dict[tuple[str, str], list[Mapping[str, Any]]] = defaultdict(list)
+    for (_, algo), runs in groups.items():
+        if runs[0]["teacher"].startswith("mistake"):
+            pooled[(runs[0]["task"], algo)].extend(runs)
+    rows = []
+    for (task, algo), runs in sorted(pooled.items()):
+        found = paper_average(algo, task)
+        if found is None:
+            continue
+        mean, std = mean_and_std(np.array([r["final"] for r in runs]))
+        teachers = sorted({r["teacher"].removeprefix("mistake") for r in runs}, key=float)
+        ours = f"{mean:.1f} ± {std:.1f} ({len(runs)} runs; eps {', '.join(teachers)})"
+        rows.append(f"| {task} | {algo} | {ours} | {found.mean:g} ± {found.std:g} ({found.runs} runs) |")
+    if not rows:
+        return []
+    rates = ", ".join(f"{e:g}" for e in MAIN_TABLE_ERROR_RATES)
+    return ["## Next to the paper's main table", "",
+            f"The paper's main table pools each algorithm's final results over five error rates ({rates}) "
+            "of the mistake teacher, 10 runs each; ours pools the mistake-teacher cells of this sweep, whose "
+            "error rates are listed. Only the ordering is comparable: the error rates and the scale (see "
+            "above) differ.", "",
+            "| task | algo | ours | paper |", "|---|---|---|---|", *rows, ""]  # fmt: skip

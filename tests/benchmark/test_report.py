@@ -96,6 +96,17 @@ def test_diagnostics_and_the_paper_numbers(report):
     assert paper.paper_result("sac", "Walker-walk", "mistake0.1") is None
 
 
+def test_the_paper_main_table_next_to_our_pooled_mistake_cells(report):
+    _, text = report
+    # rime pooled over eps 0.1 and 0.3: mean 6200 / 8 = 775, sample std sqrt(180000 / 7) = 160.4
+    line = row(text, "Next to the paper's main table", "| Walker-walk | rime |")
+    assert line == "| Walker-walk | rime | 775.0 ± 160.4 (8 runs; eps 0.1, 0.3) | 837.79 ± 133.49 (10 runs) |"
+    assert "| 568.8 ± " in row(text, "Next to the paper's main table", "| Walker-walk | pebble |")
+    assert "| Walker-walk | sac |" not in text.split("## Next to the paper's main table")[1]
+    assert paper.paper_average("mrn", "Hammer") == paper.PaperResult(6.35, 9.55, 10, paper._MAIN)
+    assert paper.paper_average("rune", "Reacher") is None
+
+
 def test_figures_are_written(report):
     out, _ = report
     for name in ("curves.png", "final_vs_error_rate.png"):

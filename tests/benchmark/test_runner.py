@@ -194,6 +194,31 @@ def test_local_sweep_runs_every_cell_and_records_diagnostics(local_sweep):
     assert not list(out.glob("cells/*/running.json"))
 
 
+def test_surf_rune_and_mrn_run_through_the_runner(tmp_path):
+    plan = RunPlan(**{**RIME_PLAN.__dict__, "overrides": {"mrn": {"mrn.every": 100}}})
+    summary = Sweep(["surf", "rune", "mrn"], [FAST_ENV], [0], plan).run(tmp_path, workers=2, progress=False)
+    assert (summary.finished, summary.failed) == (3, 0)
+    records = {r["cell"]["algo"]: r for r in load_records(tmp_path)}
+    for algo, record in records.items():
+        config = record["resolved_config"]
+        assert (
+            record["feedback_used"] == 20
+            and config["algo"] == algo
+            and [p["step"] for p in record["curve"]] == [0, 400, 800]
+        )
+        assert {name: config[name]["enabled"] for name in ("surf", "rune", "mrn")} == {
+            name: name == algo for name in ("surf", "rune", "mrn")
+        }
+        assert not config["warm_start"]["enabled"] and not config["denoise"]["lower_bound"]
+    assert records["surf"]["diagnostics"]["sessions"][0]["surf_unlabelled"] > 0
+    assert records["rune"]["diagnostics"]["sessions"][0]["rune_beta"] == pytest.approx(
+        0.05 * (1 - 1e-4) ** 500, rel=1e-5
+    )  # sessions.csv keeps 6 significant digits
+    assert records["mrn"]["resolved_config"]["mrn"]["every"] == 100
+    (mrn_summary,) = tmp_path.glob("cells/mrn__*/work/summary.json")
+    assert json.loads(mrn_summary.read_text())["seconds"]["mrn_bilevel"] > 0  # updates at 600, 700, 800
+
+
 def test_a_finished_sweep_is_not_rerun_and_may_grow(local_sweep):
     out, s, _ = local_sweep
     before = {p: p.stat().st_mtime_ns for p in out.glob("cells/*/record.json")}

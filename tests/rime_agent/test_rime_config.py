@@ -68,8 +68,9 @@ def test_pebble_is_rime_with_the_three_switches_off():
 def test_unknown_preset_and_algo_name_the_allowed_values():
     with pytest.raises(ValueError, match=r"unknown preset 'laptop'; allowed: paper, cpu, demo, smoke"):
         RIMEConfig.preset("laptop")
-    with pytest.raises(ValueError, match=r"unknown algo 'surf'; allowed: rime, pebble, .*pebble-ls"):
-        RIMEConfig.preset("cpu", algo="surf")
+    allowed = r"allowed: rime, pebble, .*pebble-ls, surf, rune, mrn, surf\+rime, rune\+rime, mrn\+rime$"
+    with pytest.raises(ValueError, match=rf"unknown algo 'pt'; {allowed}"):
+        RIMEConfig.preset("cpu", algo="pt")
 
 
 def test_bad_values_name_the_field_and_what_is_allowed():
@@ -135,7 +136,7 @@ def test_cli_values_are_parsed_by_field_type():
             ["--env", FAST_ENV, "--preset", "laptop"],
             "invalid choice: 'laptop' (choose from 'paper', 'cpu', 'demo', 'smoke')",
         ),
-        (["--env", FAST_ENV, "--algo", "surf"], "invalid choice: 'surf' (choose from 'rime', 'pebble'"),
+        (["--env", FAST_ENV, "--algo", "pt"], "invalid choice: 'pt' (choose from 'rime', 'pebble'"),
         (
             ["--env", FAST_ENV, "--feedback.total", "-5"],
             "feedback.total must be non-negative (or None for the default), got -5",

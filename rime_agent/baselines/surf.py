@@ -1,0 +1,164 @@
+"""SURF (Park et al., ICLR 2022): semi-supervised reward learning with temporal cropping.
+
+What SURF adds to PEBBLE (as in the official code, ``reward_model_semi_dataaug.py``):
+
+- Every queried segment is stored with ``margin`` steps before and after it (50 + 2 x 5 = 60 steps); the
+  teacher labels the queried central 50 steps, as in the official code.
+- Each feedback session also draws ``unlabelled_ratio`` unlabelled pairs per label asked, from the same
+  recent episodes as the queries. They are kept as replay-buffer positions (:class:`UnlabelledPairs`),
+  not copied, and dropped once the buffer overwrites them.
+- Every reward minibatch crops both segments of each pair to one random length in ``H +- crop_range``
+  (45 to 55), at independent offsets (:func:`crop_masks`), and adds, per ensemble member,
+  ``lambda * mean(mask * CE(cropped logits, pseudo-label))`` over ``mu`` times as many unlabelled pairs.
+  Each member pseudo-labels with its own prediction on the uncropped central window, and ``mask`` keeps
+  the pairs with ``max(p, 1 - p) >= tau`` (:func:`pseudo_labels`). The mean runs over the whole
+  unlabelled batch, so unconfident pairs count as zeros.
+
+Example:
+    >>> import torch
+    >>> from rime_agent.baselines.surf import crop_masks, pseudo_labels
+    >>> m0, m1 = crop_masks((4,), 60, 45, 55, torch.Generator().manual_seed(0))
+    >>> bool(((m0.sum(-1) == m1.sum(-1)) & (m0.sum(-1) >= 45) & (m0.sum(-1) <= 55)).all())
+    True
+    >>> pseudo_labels(torch.tensor([5.0, -5.0, 0.1]), threshold=0.99)
+    (tensor([1., 0., 1.]), tensor([ True,  True, False]))
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from rime_agent.losses import cross_entropy
+
+if TYPE_CHECKING:
+    from rime_agent.buffer import PbRLReplayBuffer
+    from rime_agent.config import SURFConfig
+    from rime_agent.reward_model import RewardEnsemble
+
+
+def crop_masks(
+    shape: tuple[int, ...], length: int, crop_min: int, crop_max: int, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Masks of the steps each pair's two segments keep after cropping.
+
+    Args:
+        shape: The pairs' shape, e.g. ``(members, batch)``.
+        length: Steps of the stored segments.
+        crop_min: Fewest steps kept.
+        crop_max: Most steps kept (at most ``length``).
+        generator: Draws the lengths and offsets.
+
+    Returns:
+        Two float ``(*shape, length)`` masks of 0/1: one length per pair, the two offsets independent.
+    """
+    if not 0 < crop_min <= crop_max <= length:
+        raise ValueError(f"crop lengths {crop_min}..{crop_max} must lie in 1..{length}")
+    kept = torch.randint(crop_min, crop_max + 1, shape, generator=generator)
+    steps = torch.arange(length)
+
+    def mask() -> torch.Tensor:
+        start = (torch.rand(shape, generator=generator) * (length - kept + 1)).floor().long()
+        return ((steps >= start[..., None]) & (steps < (start + kept)[..., None])).float()
+
+    return mask(), mask()
+
+
+def pseudo_labels(logits: torch.Tensor, threshold: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Hard labels (1.0 where the second segment is preferred) and the mask ``max(p, 1 - p) >= threshold``."""
+    p = torch.sigmoid(logits)
+    return (p > 0.5).float(), torch.maximum(p, 1.0 - p) >= threshold
+
+
+class UnlabelledPairs:
+    """Unlabelled segment pairs, named by the absolute replay index of their first transition.
+
+    Args:
+        buffer: The agent's replay buffer (its rows are read when a batch is drawn).
+        length: Steps per segment.
+    """
+
+    def __init__(self, buffer: PbRLReplayBuffer, length: int) -> None:
+        self.buffer, self.length = buffer, length
+        self.starts = np.zeros((0, 2), dtype=np.int64)
+        """int64 ``(N, 2)``: absolute indices (``buffer.added`` numbering) of both segments' first steps."""
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def add(self, positions0: np.ndarray, positions1: np.ndarray) -> None:
+        """Append pairs given as positions into ``buffer.chronological()`` (oldest first), ``(C,)`` each."""
+        first = self.buffer.added - len(self.buffer)
+        new = np.stack([first + np.asarray(positions0), first + np.asarray(positions1)], axis=1)
+        self.starts = np.concatenate([self.starts, new.astype(np.int64)])
+        self.prune()
+
+    def prune(self) -> None:
+        """Drop the pairs whose transitions the buffer has overwritten."""
+        oldest = self.buffer.added - self.buffer.buffer_size
+        self.starts = self.starts[(self.starts >= oldest).all(axis=1)]
+
+    def sample(self, shape: tuple[int, ...], generator: torch.Generator) -> tuple[np.ndarray, ...]:
+        """``(obs0, act0, obs1, act1)`` of uniformly drawn pairs, each ``(*shape, length, dim)`` float32."""
+        pick = torch.randint(len(self.starts), shape, generator=generator).numpy()
+        steps = np.arange(self.length)
+        out = []
+        for side in (0, 1):
+            rows = (self.starts[pick, side][..., None] + steps) % self.buffer.buffer_size
+            out += [self.buffer.observations[rows, 0], self.buffer.actions[rows, 0]]
+        return tuple(out)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The stored pairs."""
+        return {"starts": torch.from_numpy(self.starts.copy())}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        self.starts = state["starts"].numpy().astype(np.int64)
+
+
+class SURF:
+    """SURF's two additions to one reward minibatch: cropping, and the pseudo-label loss.
+
+    Args:
+        config: The ``surf`` section (resolved: ``threshold`` set).
+        pool: The unlabelled pairs.
+    """
+
+    def __init__(self, config: SURFConfig, pool: UnlabelledPairs) -> None:
+        if config.threshold is None:
+            raise ValueError("surf.threshold must be resolved before SURF is built")
+        segment = pool.length - 2 * config.margin
+        if config.crop_range >= segment:
+            raise ValueError(
+                f"surf.crop_range={config.crop_range} must be below the segment length {segment}"
+            )
+        self.config, self.pool, self.threshold = config, pool, config.threshold
+        self.crop_lengths = (segment - config.crop_range, segment + config.crop_range)
+        self.confident = float("nan")
+        """Fraction of the last unlabelled batch that passed the threshold (a diagnostic)."""
+
+    def crop(self, shape: tuple[int, ...], generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """:func:`crop_masks` for pairs of ``shape`` with this config's lengths."""
+        return crop_masks(shape, self.pool.length, *self.crop_lengths, generator)
+
+    def unlabelled_loss(self, model: RewardEnsemble, batch: int, generator: torch.Generator) -> torch.Tensor:
+        """Each member's pseudo-label loss on its own ``mu * batch`` unlabelled pairs: ``(E,)``."""
+        members = model.ensemble_size
+        if len(self.pool) == 0:
+            return torch.zeros(members, device=model.device)
+        shape = (members, self.config.mu * batch)
+        pairs = self.pool.sample(shape, generator)
+        obs0, act0, obs1, act1 = (torch.from_numpy(a).to(model.device) for a in pairs)
+        r0, r1 = model.forward_each(obs0, act0), model.forward_each(obs1, act1)  # (E, M, L)
+        centre = slice(self.config.margin, self.pool.length - self.config.margin)
+        with torch.no_grad():
+            labels, confident = pseudo_labels(
+                r1[..., centre].sum(-1) - r0[..., centre].sum(-1), self.threshold
+            )
+        m0, m1 = (m.to(model.device) for m in self.crop(shape, generator))
+        logits = (r1 * m1).sum(-1) - (r0 * m0).sum(-1)
+        self.confident = float(confident.float().mean())
+        return (cross_entropy(logits, labels) * confident).mean(dim=1)
