@@ -56,8 +56,9 @@ def inner_critic(
 ) -> dict[str, torch.Tensor]:
     """The critic's parameters after one SGD step on the TD loss with rewards r_hat, as a function of psi.
 
-    The step size is the critic optimiser's current learning rate and the loss SB3's (``0.5 * sum`` of the heads' MSE); the
-    graph is kept (``create_graph``) so that gradients flow from the new parameters to the reward model.
+    The step size is the critic optimiser's current learning rate and the loss SB3's (``0.5 * sum`` of the
+    heads' MSE); the graph is kept (``create_graph``) so that gradients flow from the new parameters to the
+    reward model.
     """
     critic = sac.critic
     with torch.no_grad():
