@@ -6,7 +6,9 @@ The loop of :meth:`RIME.learn`, one env step at a time::
     at the end of pre-training: reward from r_hat from now on; PEBBLE resets the critic
     every feedback.every steps while budget lasts: a feedback session
         draw candidate segment pairs from recent episodes -> select -> query the env (step ids)
-        -> train the reward ensemble (discriminator: trust / flip) -> relabel the replay buffer
+        -> train the reward ensemble (discriminator: trust / flip; SURF: crops + pseudo-labels)
+        -> relabel the replay buffer (RUNE: r_hat's mean and ensemble std)
+    online: RUNE's bonus weight beta_t; every mrn.every steps MRN's bi-level reward update + relabel
     after the seed steps: one SAC gradient step
         (pre-training: on the k-NN entropy reward; RIME also warm-starts r_hat on it)
     evaluate / log / checkpoint (at episode ends) on schedule

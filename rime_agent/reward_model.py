@@ -92,6 +92,10 @@ class RewardEnsemble(nn.Module):
         x = torch.cat([obs, act], dim=-1)
         return torch.stack([member(x[e]).squeeze(-1) for e, member in enumerate(self.members)])
 
+    def member_rewards(self, member: int, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Member ``member``'s reward: ``(..., obs_dim), (..., act_dim) -> (...)``."""
+        return self.members[member](torch.cat([obs, act], dim=-1)).squeeze(-1)
+
     def segment_returns(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Predicted returns ``(E, N)`` of segments ``(N, H, obs_dim), (N, H, act_dim)``."""
         return self(obs, act).sum(dim=-1)

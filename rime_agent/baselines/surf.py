@@ -145,20 +145,34 @@ class SURF:
         return crop_masks(shape, self.pool.length, *self.crop_lengths, generator)
 
     def unlabelled_loss(self, model: RewardEnsemble, batch: int, generator: torch.Generator) -> torch.Tensor:
-        """Each member's pseudo-label loss on its own ``mu * batch`` unlabelled pairs: ``(E,)``."""
+        """Each member's pseudo-label loss on its own ``mu * batch`` unlabelled pairs: ``(E,)``.
+
+        The pseudo-labels come from a gradient-free pass over the central windows; only the confident
+        pairs then go through the member with gradients (the others' loss is zero, so the value and the
+        gradient are those of the masked mean over the whole batch, at a fraction of the cost).
+        """
         members = model.ensemble_size
         if len(self.pool) == 0:
             return torch.zeros(members, device=model.device)
         shape = (members, self.config.mu * batch)
         pairs = self.pool.sample(shape, generator)
         obs0, act0, obs1, act1 = (torch.from_numpy(a).to(model.device) for a in pairs)
-        r0, r1 = model.forward_each(obs0, act0), model.forward_each(obs1, act1)  # (E, M, L)
         centre = slice(self.config.margin, self.pool.length - self.config.margin)
         with torch.no_grad():
+            r0 = model.forward_each(obs0[:, :, centre], act0[:, :, centre]).sum(-1)
             labels, confident = pseudo_labels(
-                r1[..., centre].sum(-1) - r0[..., centre].sum(-1), self.threshold
+                model.forward_each(obs1[:, :, centre], act1[:, :, centre]).sum(-1) - r0, self.threshold
             )
         m0, m1 = (m.to(model.device) for m in self.crop(shape, generator))
-        logits = (r1 * m1).sum(-1) - (r0 * m0).sum(-1)
         self.confident = float(confident.float().mean())
-        return (cross_entropy(logits, labels) * confident).mean(dim=1)
+        losses = []
+        for e in range(members):
+            keep = confident[e]
+            if not bool(keep.any()):
+                losses.append(torch.zeros((), device=model.device))
+                continue
+            logits = (model.member_rewards(e, obs1[e, keep], act1[e, keep]) * m1[e, keep]).sum(-1) - (
+                model.member_rewards(e, obs0[e, keep], act0[e, keep]) * m0[e, keep]
+            ).sum(-1)
+            losses.append(cross_entropy(logits, labels[e, keep]).sum() / shape[1])
+        return torch.stack(losses)
