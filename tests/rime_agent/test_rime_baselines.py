@@ -316,3 +316,14 @@ def test_the_papers_per_task_hyperparameters_are_resolved():
     assert walker.surf.unlabelled_ratio == 100 and (walker.surf.mu, walker.surf.loss_weight) == (4, 1.0)
     combined = RIMEConfig.preset("cpu", "rune+rime")
     assert combined.rune.enabled and combined.warm_start.enabled and combined.denoise.upper_bound
+
+
+def test_surfs_pool_and_the_discriminators_last_masks_survive_a_checkpoint(tmp_path):
+    surf = RIME(FAST_ENV, tiny_config("surf"), seed=0, run_dir=tmp_path / "surf").learn(total_steps=450)
+    resumed = RIME.resume(tmp_path / "surf")
+    assert resumed.step == 450 and len(resumed.surf.pool) == len(surf.surf.pool) > 0
+    np.testing.assert_array_equal(resumed.surf.pool.starts, surf.surf.pool.starts)
+    both = RIME(FAST_ENV, tiny_config("mrn+rime"), seed=0, run_dir=tmp_path / "mrn").learn(total_steps=450)
+    again = RIME.resume(tmp_path / "mrn")
+    for saved, restored in zip(both.last_training, again.last_training, strict=True):
+        np.testing.assert_array_equal(saved, restored)
