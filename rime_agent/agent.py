@@ -42,6 +42,7 @@ from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig
 from rime_agent.baselines import mrn, rune
 from rime_agent.baselines.surf import SURF, UnlabelledPairs
 from rime_agent.config import RIMEConfig
+from rime_agent.denoise import training_labels
 from rime_agent.diagnostics import session_diagnostics
 from rime_agent.intrinsic import StateEntropyReward
 from rime_agent.persistence import load_checkpoint, load_model_file, save_checkpoint, save_model_file
@@ -283,17 +284,17 @@ class RIME:
     def _bilevel_update(self) -> float:
         """MRN's update on the newest labelled pairs (with the discriminator: its trusted, flipped labels)."""
         newest = np.arange(max(0, len(self.data) - self.config.mrn.outer_batch), len(self.data))
-        labels = self.data.labels[newest]
+        labels = torch.as_tensor(self.data.labels[newest])
         if self.last_training is not None and self.trainer.discriminator.active:
-            used, flipped = (mask[newest] for mask in self.last_training)
-            newest, labels = newest[used], np.where(flipped[used], 1.0 - labels[used], labels[used])
+            used, flipped = (torch.as_tensor(mask[newest]) for mask in self.last_training)
+            newest, labels = newest[used.numpy()], training_labels(labels, flipped)[used]
         if len(newest) == 0:
             return math.nan
         first = tuple(torch.as_tensor(a[newest, 0], device=self.device) for a in self.data.pairs)
         return mrn.bilevel_update(
             self.model, self.reward_model, self.trainer.optimizer,
             self.buffer.sample(self.config.sac.batch_size), first,  # type: ignore[arg-type]
-            torch.as_tensor(labels, device=self.device), self.config.mrn.outer_weight,
+            labels.to(self.device), self.config.mrn.outer_weight,
         )  # fmt: skip
 
     # ----------------------------------------------------------------------------- feedback

@@ -89,8 +89,7 @@ class RewardEnsemble(nn.Module):
 
     def forward_each(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Member ``e``'s reward of its own inputs ``obs[e]``: ``(E, ..., obs_dim) -> (E, ...)``."""
-        x = torch.cat([obs, act], dim=-1)
-        return torch.stack([member(x[e]).squeeze(-1) for e, member in enumerate(self.members)])
+        return torch.stack([self.member_rewards(e, obs[e], act[e]) for e in range(self.ensemble_size)])
 
     def member_rewards(self, member: int, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Member ``member``'s reward: ``(..., obs_dim), (..., act_dim) -> (...)``."""
