@@ -8,7 +8,7 @@ import warnings
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import replace
-from typing import Any, SupportsFloat
+from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -16,10 +16,17 @@ import numpy as np
 from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import History, Segment
 from pbrl_envs.protocol import Protocol, protocol_for
+from pbrl_envs.registration import env_id
 from pbrl_envs.state import StateFile
 from pbrl_envs.suites import TASKS, TaskSpec
 from pbrl_envs.suites.simulator import Simulator, make_simulator
-from pbrl_envs.teachers import ScriptedTeacher, TeacherConfig
+from pbrl_envs.teachers import Labels, ScriptedTeacher, TeacherConfig
+
+if TYPE_CHECKING:
+    from pbrl_envs.human.teacher import HumanConfig, HumanTeacher
+
+HUMAN_TEACHER = "human"
+"""The teacher name of people labelling in ``pbrl-label serve`` instead of a script."""
 
 RECENT_EPISODES = 10
 """Completed episodes whose mean per-step true reward sets the equal and skip thresholds."""
@@ -45,7 +52,9 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Args:
         task: A task name from :func:`pbrl_envs.tasks`, e.g. ``"Walker-walk"``.
-        teacher: A teacher spec (``"oracle"``, ``"mistake0.3"``, ``"mistake0.1_skip0.1"``) or config.
+        teacher: A teacher spec (``"oracle"``, ``"mistake0.3"``, ``"mistake0.1_skip0.1"``) or config, or
+            ``"human"``: people label clips of the segments (:mod:`pbrl_envs.human`); the log's rational
+            labels then come from the true reward, so a human's error rate can be measured.
         segment_length: Steps per queried segment (default: the task's, 50 for the paper's tasks).
         episode_length: Truncate episodes earlier than the task's native length. Use this rather than
             ``gym.make(max_episode_steps=...)``, whose ``TimeLimit`` would end episodes behind the env's back.
@@ -55,6 +64,10 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         reveal_reward: Return the true reward from ``step``: only for the SAC upper bound, which is not PbRL.
         render_mode: ``"rgb_array"`` or ``None``.
         sim_kwargs: Keyword arguments for the suite's own constructor.
+        human: The human teacher's settings (:class:`pbrl_envs.human.HumanConfig` or a mapping of its
+            fields, e.g. ``{"label_dir": "labels", "labeller": "alice"}``); only with ``teacher="human"``.
+        record_physics: Record every step's physics state, so that segments can be rendered later
+            (:meth:`segment_physics`); on by default with the human teacher.
 
     Example:
         >>> import gymnasium as gym, pbrl_envs
@@ -86,9 +99,19 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         protocol: Protocol | Mapping[str, Any] | None = None,
         sim_kwargs: Mapping[str, Any] | None = None,
+        human: HumanConfig | Mapping[str, Any] | None = None,
+        record_physics: bool | None = None,
     ) -> None:
         self.task: TaskSpec = _task_spec(task)
-        self.teacher_config = teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher)
+        is_human = teacher == HUMAN_TEACHER
+        if human is not None and not is_human:
+            raise ValueError(f"human= settings need teacher='human', not teacher={teacher!r}")
+        self.teacher_config = (
+            TeacherConfig()
+            if is_human
+            else (teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher))
+        )
+        """The scripted teacher's config (the oracle, which gives the rational labels, for ``human``)."""
         self.episode_length = _positive_int(
             self.task.episode_length if episode_length is None else episode_length, "episode_length"
         )
@@ -119,7 +142,17 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = self._sim.observation_space
         self.action_space = self._sim.action_space
         self._action_shape = self.action_space.shape
-        self._history = History(history_capacity, self.observation_space.shape[0], self.action_space.shape[0])
+        self._record_physics = is_human if record_physics is None else bool(record_physics)
+        physics_dim = len(self._sim.physics_state()) if self._record_physics else 0
+        self._history = History(
+            history_capacity, self.observation_space.shape[0], self.action_space.shape[0], physics_dim
+        )
+        self.human: HumanTeacher | None = None
+        """The human teacher, when ``teacher="human"``."""
+        if is_human:
+            from pbrl_envs.human.teacher import HumanConfig, HumanTeacher
+
+            self.human = HumanTeacher(HumanConfig.coerce(human), env_id(self.task.name, HUMAN_TEACHER))
         self.pending_call: tuple[str, tuple[Any, ...]] | None = None
         """A method call queued by :func:`pbrl_envs.call_each` for vector envs."""
         self._start_run(teacher_seed_from=None)
@@ -180,8 +213,9 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         # A float64 sum of float32 values cannot overflow, so it is finite exactly when every entry is.
         if not math.isfinite(action.sum(dtype=np.float64)):
             raise ValueError(f"action must be finite, got {action.tolist()}")
+        physics = self._sim.physics_state() if self._record_physics else None
         observation, reward, terminated, success = self._sim.step(action)
-        step_id = self._history.append(self._observation, action, reward, self._episode)
+        step_id = self._history.append(self._observation, action, reward, self._episode, physics)
         self._observation = observation
         self._episode_return += reward
         self._episode_length += 1
@@ -200,8 +234,20 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._sim.render()
 
     def close(self) -> None:
-        """Release the simulator."""
+        """Release the simulator (and the human teacher's renderer)."""
+        if self.human is not None:
+            self.human.close()
         self._sim.close()
+
+    @property
+    def simulator(self) -> Simulator:
+        """The suite adapter behind this env (its MuJoCo model and camera; for rendering clips)."""
+        return self._sim
+
+    @property
+    def teacher_name(self) -> str:
+        """``"human"``, or the scripted teacher's canonical spec (e.g. ``"mistake0.3"``)."""
+        return HUMAN_TEACHER if self.human is not None else self.teacher_config.name
 
     # ---------------------------------------------------------------------------------- queries
     @property
@@ -262,6 +308,8 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
             s1,
             self._mean_step_reward(),
         )
+        if self.human is not None:
+            answer = self._ask_human(s0, s1, answer)
         rows = {
             "starts0": s0,
             "starts1": s1,
@@ -283,6 +331,29 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._log_cache = None
         self._feedback_used += len(s0)
         return Feedback(labels=rows["labels"], starts0=s0, starts1=s1, query_ids=query_ids)
+
+    def _ask_human(self, s0: np.ndarray, s1: np.ndarray, oracle: Labels) -> Labels:
+        """People's labels for the pairs not answered before (those are reused), against the oracle's."""
+        assert self.human is not None
+        fresh = np.array(
+            [
+                (min(a, b), max(a, b)) not in self._answered
+                for a, b in zip(s0.tolist(), s1.tolist(), strict=True)
+            ],
+            dtype=bool,
+        )
+        labels = np.full(len(s0), np.nan, dtype=np.float32)
+        if fresh.any():
+            labels[fresh] = self.human.label(self, s0[fresh], s1[fresh])
+        skipped = np.isnan(labels)
+        return Labels(
+            labels=labels,
+            rational=oracle.rational.copy(),
+            flipped=np.zeros(len(s0), dtype=bool),
+            skipped=skipped,
+            equal=labels == 0.5,
+            corrupted=~skipped & (labels != oracle.rational),
+        )
 
     def _reuse_earlier_answers(self, rows: dict[str, np.ndarray]) -> None:
         """Give a pair asked before exactly its first answer, even if the equal/skip threshold moved."""
@@ -322,6 +393,17 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._history.check_starts(starts, self.segment_length, "start")
         return self._history.segment(int(starts[0]), self.segment_length)
 
+    def segment_physics(self, start: int) -> np.ndarray:
+        """float64 ``(H, state_dim)``: the physics state of each step of a segment, for rendering it.
+
+        Raises:
+            ValueError: The env does not record physics states (``record_physics=False``), or a bad start.
+        """
+        if self._history.physics is None:
+            raise ValueError("this env does not record physics states: make it with record_physics=True")
+        self.segment(start)
+        return self._history.physics[self._history.slots(np.array([start]), self.segment_length)[0]].copy()
+
     def feedback_log(self) -> FeedbackLog:
         """Every answered query of this run, with the truth behind it. For evaluation only."""
         if self._log_cache is None:
@@ -339,10 +421,11 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         log = self.feedback_log()
         return {
             "task": self.task.name,
-            "teacher": self.teacher_config.name,
+            "teacher": self.teacher_name,
             "segment_length": self.segment_length,
             "total_feedback": self.protocol.total_feedback,
             "teacher_seed": str(self.teacher_seed),
+            "human_run": "" if self.human is None else self.human.run_name,
             "feedback_used": self._feedback_used,
             "episode": self._episode,
             "recent_returns": np.array([r for r, _ in self._recent], dtype=np.float64),
@@ -356,7 +439,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         """Restore :meth:`state_dict`; the env must have the same task, teacher, segment length and budget."""
         for key, mine in (
             ("task", self.task.name),
-            ("teacher", self.teacher_config.name),
+            ("teacher", self.teacher_name),
             ("segment_length", self.segment_length),
             ("total_feedback", self.protocol.total_feedback),
         ):
@@ -382,6 +465,8 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         for i, (a, b) in enumerate(zip(log.starts0.tolist(), log.starts1.tolist(), strict=True)):
             self._answered.setdefault((min(a, b), max(a, b)), i)
         self._sim.set_rng_state(str(state["sim_rng"]))
+        if self.human is not None and str(state.get("human_run", "")):
+            self.human.run_name = str(state["human_run"])
 
     def save_state(self, path: str) -> None:
         """Write :meth:`state_dict` to an ``.npz`` file (no pickle)."""

@@ -35,10 +35,11 @@ class History:
 
     Step ids count up from 0 over the env's run; the transition with id ``i`` lives in slot
     ``i % capacity`` until ``capacity`` newer ones overwrite it. Memory is fixed at construction:
-    ``capacity * (obs_dim + act_dim + 3) * ~4`` bytes.
+    ``capacity * (obs_dim + act_dim + 3) * ~4`` bytes, plus ``capacity * physics_dim * 8`` when physics
+    states are recorded (to render segments for people).
     """
 
-    def __init__(self, capacity: int, obs_dim: int, act_dim: int) -> None:
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, physics_dim: int = 0) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
             raise ValueError(f"history_capacity must be a positive int, got {capacity!r}")
         self.capacity = int(capacity)
@@ -46,6 +47,10 @@ class History:
         self.actions = np.zeros((self.capacity, act_dim), dtype=np.float32)
         self.rewards = np.zeros(self.capacity, dtype=np.float64)
         self.episodes = np.zeros(self.capacity, dtype=np.int64)
+        self.physics: np.ndarray | None = (
+            np.zeros((self.capacity, physics_dim), dtype=np.float64) if physics_dim else None
+        )
+        """float64 ``(capacity, physics_dim)``: the physics state each action was taken in, or ``None``."""
         self.num_steps = 0
         """Transitions recorded so far; the next step id."""
 
@@ -54,10 +59,19 @@ class History:
         """The oldest step id still held."""
         return max(0, self.num_steps - self.capacity)
 
-    def append(self, observation: np.ndarray, action: np.ndarray, reward: float, episode: int) -> int:
-        """Record one transition and return its step id."""
+    def append(
+        self,
+        observation: np.ndarray,
+        action: np.ndarray,
+        reward: float,
+        episode: int,
+        physics: np.ndarray | None = None,
+    ) -> int:
+        """Record one transition (with its physics state, when they are recorded) and return its step id."""
         step_id = self.num_steps
         slot = step_id % self.capacity
+        if self.physics is not None:
+            self.physics[slot] = physics
         self.observations[slot] = observation
         self.actions[slot] = action
         self.rewards[slot] = reward
@@ -110,13 +124,16 @@ class History:
         """The held transitions in id order, and the step count."""
         ids = np.arange(self.oldest_id, self.num_steps)
         slots = ids % self.capacity
-        return {
+        state = {
             "num_steps": np.asarray(self.num_steps),
             "observations": self.observations[slots],
             "actions": self.actions[slots],
             "rewards": self.rewards[slots],
             "episodes": self.episodes[slots],
         }
+        if self.physics is not None:
+            state["physics"] = self.physics[slots]
+        return state
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         """Restore what :meth:`state_dict` saved (into a history of any capacity that holds it)."""
@@ -134,4 +151,8 @@ class History:
         self.actions[slots] = state["actions"][held - keep :]
         self.rewards[slots] = state["rewards"][held - keep :]
         self.episodes[slots] = state["episodes"][held - keep :]
+        if self.physics is not None:
+            if "physics" not in state:
+                raise ValueError("the saved state has no physics states, which this env records for clips")
+            self.physics[slots] = state["physics"][held - keep :]
         self.num_steps = num_steps

@@ -7,6 +7,9 @@ code (see ``shared/reference/prior-implementations.md``): 1M env steps, evaluati
 over 10 episodes. The paper gives budgets only for the mistake teacher; every other teacher uses the
 error-rate-0 row (its ``eps_mistake``, 0 unless combined with a mistake, decides the row).
 
+Hopper-backflip, the task of the paper's human-teacher experiment, asks 100 labels, 10 a session (the
+paper), every 20,000 steps after 19,000 steps of pre-training (the official run script).
+
 For every other task these are documented defaults, not tuned values: dm_control and Gymnasium MuJoCo tasks
 of 1000-step episodes follow Walker, Meta-World tasks follow Button-press, and short-episode tasks (Fetch,
 Reacher, Pusher) ask 1,000 labels, 100 every 5,000 steps, over 500k steps.
@@ -94,6 +97,19 @@ def protocol_for(task: str | TaskSpec, eps_mistake: float = 0.0) -> Protocol:
             eval_episodes=10,
             metric="success_rate" if spec.source == "metaworld" else "return",
             source=_PAPER_SOURCE,
+        )
+    if spec.name == "Hopper-backflip":
+        return Protocol(
+            total_feedback=100,
+            feedback_per_session=10,
+            feedback_every=20000,
+            total_steps=1_000_000,
+            unsupervised_steps=19000,
+            seed_steps=1000,
+            eval_every=10_000,
+            eval_episodes=10,
+            metric="return",
+            source="RIME paper (human-teacher experiment: 100 labels, 10 a session); official run script",
         )
     success_metric = spec.source in ("metaworld", "gymnasium_robotics")
     if spec.episode_length < 500:

@@ -7,6 +7,9 @@ import gymnasium as gym
 from pbrl_envs.suites.table import TASKS
 from pbrl_envs.teachers.config import PAPER_TEACHER_GRID
 
+REGISTERED_TEACHERS: tuple[str, ...] = (*PAPER_TEACHER_GRID, "human")
+"""Every teacher an id is registered for: the scripted grid, and people (``pbrl_envs.human``)."""
+
 NAMESPACE = "PbRL"
 ENV_VERSION = 0
 """Bumped whenever label semantics (teachers, thresholds, tie rules) or a task's definition change."""
@@ -26,13 +29,13 @@ def env_id(task: str, teacher: str = "oracle") -> str:
 
 
 def register_envs() -> None:
-    """Register every task with every teacher of :data:`pbrl_envs.teachers.PAPER_TEACHER_GRID`.
+    """Register every task with every teacher of :data:`REGISTERED_TEACHERS` (scripted grid, ``human``).
 
     Other teachers are reached with ``gym.make(id, teacher="mistake0.17")``. Episode truncation is done by
     :class:`pbrl_envs.PbRLEnv` itself (at the task's native length), so no ``TimeLimit`` is registered.
     """
     for task in TASKS:
-        for teacher in PAPER_TEACHER_GRID:
+        for teacher in REGISTERED_TEACHERS:
             new_id = env_id(task, teacher)
             if new_id not in gym.registry:
                 gym.register(id=new_id, entry_point=ENTRY_POINT, kwargs={"task": task, "teacher": teacher})

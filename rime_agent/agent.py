@@ -63,6 +63,8 @@ def _remake_kwargs(env: gym.Env) -> dict[str, Any]:
         kwargs["teacher"] = kwargs["teacher"].name
     if isinstance(kwargs.get("protocol"), Protocol):
         kwargs["protocol"] = dataclasses.asdict(kwargs["protocol"])
+    if dataclasses.is_dataclass(kwargs.get("human")):
+        kwargs["human"] = dataclasses.asdict(kwargs["human"])
     return kwargs
 
 

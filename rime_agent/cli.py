@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import inspect
+import json
 import re
 import sys
 import types
@@ -88,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--resume", type=Path, metavar="RUN_DIR", help="continue a killed run from its checkpoint"
     )
+    parser.add_argument(
+        "--env-kwargs",
+        type=_json_object,
+        default={},
+        metavar="JSON",
+        help='gym.make keyword arguments, e.g. \'{"human": {"label_dir": "labels", "labeller": "alice"}}\'',
+    )
     for section, cls in SECTIONS.items():
         group = parser.add_argument_group(f"{section} ({cls.__name__})")
         hints, helps = typing.get_type_hints(cls), field_help(cls)
@@ -105,6 +113,25 @@ def build_parser() -> argparse.ArgumentParser:
                 help=f"{helps.get(f.name, '')} [base: {f.default}]",
             )
     return parser
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"not JSON ({error}): {text!r}") from error
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object of gym.make keyword arguments, got {text!r}")
+    return value
+
+
+def env_kwargs_for(env_id: str, algo: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs``, with the algorithm noted on a human-teacher run (kept for export, never shown)."""
+    if "-human-" not in env_id:
+        return env_kwargs
+    human = dict(env_kwargs.get("human") or {})
+    human.setdefault("algorithm", algo)
+    return {**env_kwargs, "human": human}
 
 
 def _options(hint: Any) -> tuple[Any, ...]:
@@ -134,6 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.resume is not None:
             given = [f"--{k}" for k in _overrides(args)] + (["--env"] if args.env else [])
+            given += ["--env-kwargs"] if args.env_kwargs else []
             if given:
                 parser.error(f"--resume continues a run with its saved config; drop {' '.join(given)}")
             if not (args.resume / "config.json").exists():
@@ -145,7 +173,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             config = config_from_args(args)
             if args.run_dir is not None and (args.run_dir / "config.json").exists():
                 parser.error(f"--run-dir {args.run_dir} already holds a run; use --resume {args.run_dir}")
-            agent = RIME(args.env, config, seed=args.seed, run_dir=args.run_dir)
+            env_kwargs = env_kwargs_for(args.env, args.algo, args.env_kwargs)
+            agent = RIME(args.env, config, seed=args.seed, run_dir=args.run_dir, env_kwargs=env_kwargs)
     except gym.error.Error as error:
         parser.error(f"--env {args.env}: {error}")
     except ValueError as error:

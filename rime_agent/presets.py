@@ -95,7 +95,8 @@ def domain_defaults(task: TaskSpec) -> dict[str, Any]:
     """The paper's per-domain values for ``task`` (DMControl or Meta-World; other suites: noted below).
 
     Tasks from Gymnasium MuJoCo and Gymnasium-Robotics are not in the paper: they get SB3's SAC defaults
-    (``[256, 256]``, batch 256, lr 3e-4) and the DMControl values for everything else.
+    (``[256, 256]``, batch 256, lr 3e-4) and the DMControl values for everything else. Hopper-backflip
+    (the human-teacher experiment) gets the DMControl values, as in the official code.
     """
     if task.source == "metaworld":
         return {
@@ -107,7 +108,8 @@ def domain_defaults(task: TaskSpec) -> dict[str, Any]:
             "denoise.beta_decay": 1 / 300,
             "denoise.adt_drop_rate": 0.0003,
         }
-    dmc = task.source == "dm_control"
+    # The official human-labeller scripts train Hopper with the same SAC as DMControl, at lr 5e-4.
+    dmc = task.source == "dm_control" or task.name == "Hopper-backflip"
     return {
         "sac.net_arch": (1024, 1024) if dmc else (256, 256),
         "sac.learning_rate": _SAC_LEARNING_RATE.get(task.name, 5e-4) if dmc else 3e-4,

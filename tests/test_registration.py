@@ -24,7 +24,8 @@ def test_import_is_fast_and_loads_no_simulator():
     out = _python(
         "import time, sys; t = time.perf_counter(); import pbrl_envs; dt = time.perf_counter() - t\n"
         "heavy = [m for m in sys.modules if m.split('.')[0] in "
-        "('mujoco', 'dm_control', 'metaworld', 'shimmy', 'gymnasium_robotics', 'torch')]\n"
+        "('mujoco', 'dm_control', 'metaworld', 'shimmy', 'gymnasium_robotics', 'torch', 'PIL', 'sqlite3')"
+        " or m.startswith('pbrl_envs.human')]\n"
         "print(dt, heavy)"
     )
     seconds, heavy = out.split(" ", 1)
@@ -41,9 +42,10 @@ def test_module_prefixed_id_imports_the_package_itself():
     assert out.split() == ["PbRLEnv", "0.2"]
 
 
-def test_every_task_is_registered_with_every_grid_teacher():
+def test_every_task_is_registered_with_every_grid_teacher_and_people():
     ids = {spec.id for spec in gym.registry.values() if spec.namespace == "PbRL"}
-    assert len(ids) == len(pbrl_envs.tasks()) * len(PAPER_TEACHER_GRID)
+    assert len(ids) == len(pbrl_envs.tasks()) * (len(PAPER_TEACHER_GRID) + 1)
+    assert "PbRL/Walker-walk-human-v0" in ids and "PbRL/Hopper-backflip-human-v0" in ids
     assert "PbRL/Walker-walk-mistake0.3-v0" in ids and "PbRL/Hammer-mistake0.2-v0" in ids
     assert PAPER_TEACHER_GRID[:3] == ("oracle", "mistake0.05", "mistake0.1")
     assert {"equal0.1", "skip0.1", "myopic0.9", "stochastic1", "mistake0.5"} <= set(PAPER_TEACHER_GRID)
@@ -145,6 +147,12 @@ def test_other_tasks_get_documented_defaults():
         "pbrl_envs.registration",
         "pbrl_envs.vector",
         "pbrl_envs.suites.spec",
+        "pbrl_envs.suites.rewards",
+        "pbrl_envs.human.store",
+        "pbrl_envs.human.export",
+        "pbrl_envs.human.teacher",
+        "pbrl_envs.human.render",
+        "pbrl_envs.human.server",
     ],
 )
 def test_docstring_examples_run(module):

@@ -34,7 +34,7 @@ def test_table_matches_the_registered_gymnasium_episode_lengths():
 
 
 def test_tasks_lists_sources_lengths_and_the_paper_six():
-    assert len(TASKS) == 51 + 50 + 11 + 4
+    assert len(TASKS) == 51 + 50 + 11 + 4 + 1  # dm_control, Meta-World, MuJoCo, Fetch, Hopper-backflip
     assert {name for name, spec in TASKS.items() if spec.in_paper} == set(pbrl_envs.PAPER_TASKS)
     assert TASKS["Quadruped-walk"].source == "dm_control" and TASKS["Quadruped-walk"].episode_length == 1000
     assert TASKS["Sweep-into"].native_id == "sweep-into-v3" and TASKS["Sweep-into"].episode_length == 500

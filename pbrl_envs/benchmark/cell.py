@@ -173,7 +173,7 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str, Any]:
         "task": pbrl.task.name,
         "suite": pbrl.task.source,
         "episode_length": int(pbrl.episode_length),
-        "teacher": pbrl.teacher_config.name,
+        "teacher": pbrl.teacher_name,
         "eps_mistake": float(pbrl.teacher_config.eps_mistake),
         "plan": plan.to_dict(),
         "algorithm_config": dataclasses.asdict(config),

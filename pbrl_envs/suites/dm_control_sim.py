@@ -47,6 +47,13 @@ class DMControlSimulator(Simulator):
         self.observation_space = flat_box(dim)
         self.action_space = float32_box(self._env.action_space)
 
+    clip_camera = 0
+    """Every suite domain's first camera (Walker's and Cheetah's side view, Quadruped's global view)."""
+
+    def mujoco(self) -> tuple[Any, Any]:  # noqa: D102
+        physics = self._dm_env.physics
+        return physics.model.ptr, physics.data.ptr
+
     def _flatten(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         # Entries are arrays or NumPy scalars; ``.ravel()`` handles both and is faster than ``np.ravel``.
         return np.concatenate([observation[key].ravel() for key in self.observation_keys], dtype=np.float32)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -22,9 +23,18 @@ class GymnasiumSimulator(Simulator):
     Dict observations (the Fetch tasks) are flattened in :data:`FETCH_OBSERVATION_KEYS` order. The native
     ``info`` dict is not passed on, because its reward terms (``reward_forward``, ``reward_ctrl`` ...) would
     reveal the hidden reward; only Fetch's ``is_success`` is kept.
+
+    Args:
+        native_id: The Gymnasium id.
+        render_mode: ``"rgb_array"`` or ``None``.
+        reward: ``"module:function"`` of a reward ``f(observation, action)`` replacing the env's own,
+            evaluated on the observation the action was taken in.
+        env_kwargs: Keyword arguments of the env's constructor.
     """
 
-    def __init__(self, native_id: str, render_mode: str | None = None, **env_kwargs: Any) -> None:
+    def __init__(
+        self, native_id: str, render_mode: str | None = None, reward: str | None = None, **env_kwargs: Any
+    ) -> None:
         if native_id.startswith("Fetch"):
             # Its import prints a notice about the Adroit tasks' rewards, which do not concern Fetch.
             with contextlib.redirect_stderr(io.StringIO()):
@@ -46,6 +56,25 @@ class GymnasiumSimulator(Simulator):
         self.reports_success = self._dict_keys is not None
         self.observation_space = flat_box(dim)
         self.action_space = float32_box(self._env.action_space)
+        self._reward: Callable[[np.ndarray, np.ndarray], float] | None = (
+            None if reward is None else load_env_creator(reward)
+        )
+        self._observation: np.ndarray | None = None
+
+    def configure_camera(self, camera: Any, model: Any) -> None:
+        """The env's own free or tracking camera (``default_camera_config``), as its renderer sets it up."""
+        import mujoco
+
+        renderer = getattr(self._env.unwrapped, "mujoco_renderer", None)
+        config = dict(getattr(renderer, "default_cam_config", None) or {})
+        mujoco.mjv_defaultFreeCamera(model, camera)
+        for key, value in config.items():
+            if isinstance(value, np.ndarray):
+                getattr(camera, key)[:] = value
+            else:
+                setattr(camera, key, value)
+        if "trackbodyid" in config:
+            camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
 
     def _flatten(self, observation: Any) -> np.ndarray:
         if self._dict_keys is None:
@@ -54,9 +83,13 @@ class GymnasiumSimulator(Simulator):
 
     def reset(self, seed: int | None) -> np.ndarray:  # noqa: D102
         observation, _ = self._env.reset(seed=seed)
-        return self._flatten(observation)
+        self._observation = self._flatten(observation)
+        return self._observation
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:  # noqa: D102
         observation, reward, terminated, _, info = self._env.step(action)
+        if self._reward is not None:
+            reward = self._reward(self._observation, action)
         success = bool(info.get("is_success", False))
-        return self._flatten(observation), float(reward), bool(terminated), success
+        self._observation = self._flatten(observation)
+        return self._observation, float(reward), bool(terminated), success

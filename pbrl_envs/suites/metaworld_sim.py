@@ -22,6 +22,7 @@ class MetaWorldSimulator(Simulator):
     """
 
     reports_success = True
+    clip_camera = "corner"
 
     def __init__(
         self,

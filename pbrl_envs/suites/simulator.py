@@ -42,6 +42,46 @@ class Simulator(abc.ABC):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
         """Apply ``action``; return (observation, true reward, terminated, success)."""
 
+    clip_camera: str | int | None = None
+    """The camera clips of segments are rendered from: a model camera's name or id, or ``None`` for the
+    suite's default view (:meth:`configure_camera`)."""
+
+    def mujoco(self) -> tuple[Any, Any]:
+        """The ``mujoco.MjModel`` and ``mujoco.MjData`` this simulator steps."""
+        unwrapped = self._env.unwrapped
+        return unwrapped.model, unwrapped.data
+
+    def physics_state(self) -> np.ndarray:
+        """What a frame is drawn from: ``qpos`` and the mocap bodies' poses, float64 ``(state_dim,)``.
+
+        Recorded at every step when segments are to be shown to people, so that a clip is rendered later
+        from these states and nothing is simulated twice.
+        """
+        import mujoco
+
+        model, data = self.mujoco()
+        spec = render_state_spec()
+        state = np.empty(mujoco.mj_stateSize(model, spec), dtype=np.float64)
+        mujoco.mj_getState(model, data, state, spec)
+        return state
+
+    def configure_camera(self, camera: Any, model: Any) -> None:
+        """Point a ``mujoco.MjvCamera`` at the task the way the suite's own renderer does.
+
+        The base version uses :attr:`clip_camera` when it names a model camera, and otherwise a free camera
+        at MuJoCo's default view; the Gymnasium adapter applies the env's ``default_camera_config``.
+        """
+        import mujoco
+
+        name_or_id = self.clip_camera
+        if isinstance(name_or_id, str):
+            name_or_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name_or_id)
+        if name_or_id is not None and 0 <= name_or_id < model.ncam:
+            camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            camera.fixedcamid = int(name_or_id)
+        else:
+            mujoco.mjv_defaultFreeCamera(model, camera)
+
     def rng(self) -> np.random.Generator | np.random.RandomState:
         """The RNG the simulator draws initial states from (dm_control's is a ``RandomState``)."""
         return self._env.np_random
@@ -77,6 +117,15 @@ class Simulator(abc.ABC):
             )
 
 
+def render_state_spec() -> int:
+    """The ``mujoco.mjtState`` bits of :meth:`Simulator.physics_state` (positions and mocap poses)."""
+    import mujoco
+
+    return int(
+        mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+    )
+
+
 def flat_box(dim: int) -> spaces.Box:
     """An unbounded flat float32 Box of ``dim`` entries."""
     return spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
@@ -103,4 +152,6 @@ def make_simulator(spec: TaskSpec, render_mode: str | None = None, **kwargs: Any
         return MetaWorldSimulator(spec.native_id, render_mode=render_mode, **kwargs)
     from pbrl_envs.suites.gymnasium_sim import GymnasiumSimulator
 
-    return GymnasiumSimulator(spec.native_id, render_mode=render_mode, **kwargs)
+    return GymnasiumSimulator(
+        spec.native_id, render_mode=render_mode, reward=spec.reward, **{**dict(spec.native_kwargs), **kwargs}
+    )

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 Source = Literal["dm_control", "metaworld", "gymnasium_mujoco", "gymnasium_robotics"]
 """The simulator suite a task comes from."""
@@ -37,3 +37,10 @@ class TaskSpec:
     """Default number of steps in a queried segment (the paper's H = 50; 25 for 50-step Fetch episodes)."""
     in_paper: bool = False
     """Whether the RIME paper benchmarks this task (its protocol then comes from the paper's tables)."""
+    native_kwargs: tuple[tuple[str, Any], ...] = ()
+    """Keyword arguments of the suite's constructor that define the task (e.g. no unhealthy termination)."""
+    reward: str | None = None
+    """``"module:function"`` of a reward ``f(observation, action) -> float`` that replaces the suite's, or
+    ``None`` for the suite's own; ``observation`` is the one the action was taken in."""
+    description: str = ""
+    """One line on what the task is, for tasks that are not simply the suite's."""

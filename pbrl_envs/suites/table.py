@@ -159,6 +159,22 @@ GYMNASIUM_ROBOTICS_TASKS: tuple[tuple[str, int], ...] = (
 """The dense-reward Fetch tasks of gymnasium-robotics, with their registered ``max_episode_steps``."""
 
 
+HOPPER_BACKFLIP = TaskSpec(
+    "Hopper-backflip",
+    "gymnasium_mujoco",
+    "Hopper-v5",
+    1000,
+    native_kwargs=(("terminate_when_unhealthy", False),),
+    reward="pbrl_envs.suites.rewards:hopper_backflip",
+    description="Gymnasium's Hopper scored by Christiano et al.'s (2017) backflip reward, never terminated",
+)
+"""The task of the RIME paper's human-teacher experiment: Hopper, scored by the expert backflip reward.
+
+Hopper-v3 in the official code, v5 here (the same model and 11-dim observation; v3 needs mujoco-py).
+Episodes never terminate (``terminate_when_unhealthy=False``, as in the official code), so a flip that
+falls over does not end the episode: every episode is 1000 steps."""
+
+
 def _capitalised(name: str) -> str:
     return name[:1].upper() + name[1:]
 
@@ -179,6 +195,8 @@ def _build_table() -> dict[str, TaskSpec]:
         specs.append(
             TaskSpec(name, "gymnasium_robotics", native, length, segment_length=min(50, length // 2))
         )
+
+    specs.append(HOPPER_BACKFLIP)
 
     table: dict[str, TaskSpec] = {}
     for spec in specs:

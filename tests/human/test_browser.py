@@ -1,0 +1,211 @@
+"""End to end in a real browser: a waiting "training run", the labelling page in Chromium, the labels back.
+
+Drives Debian's ``/usr/bin/chromium`` through Playwright (Playwright's own browser download is not used).
+Skipped when either is missing, unless ``PBRL_REQUIRE_BROWSER=1`` (CI), where that is a failure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import threading
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from test_server import add_session
+
+from pbrl_envs.human.server import LabelServer, make_server
+from pbrl_envs.human.store import LABEL_VALUES, LabelStore
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+RUN = "backflip-rime-seed0"
+SEGMENT = 10
+"""Short segments: ten pairs render in about a second."""
+TIMEOUT_S = 60.0
+
+# The ten answers, in the order the pairs are shown: five clicks, then five key presses.
+CLICKS = ["left", "right", "equal", "skip", "left"]
+KEYS = [("ArrowRight", "right"), ("a", "left"), ("3", "equal"), ("Space", "skip"), ("ArrowUp", "equal")]
+
+
+def _unavailable() -> str | None:
+    """Why the browser test cannot run here, or ``None``."""
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "the playwright module is not installed (pip install playwright==1.65.2)"
+    if not CHROMIUM.exists():
+        return f"no Chromium at {CHROMIUM} (apt-get install chromium)"
+    return None
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    reason = _unavailable()
+    if reason is not None:
+        if os.environ.get("PBRL_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"PBRL_REQUIRE_BROWSER=1 but {reason}")
+        pytest.skip(reason)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            yield chromium
+        finally:
+            chromium.close()
+
+
+@pytest.fixture
+def served(tmp_path: Path) -> Iterator[tuple[LabelStore, LabelServer]]:
+    store = LabelStore(tmp_path / "labels")
+    server = make_server(store, port=0)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
+    thread.start()
+    try:
+        yield store, server
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=10)
+
+
+def training_run_waits_for_labels(store: LabelStore, pairs: int, timeout_s: float) -> dict[str, Any]:
+    """A real run's ``query()`` with the human teacher: it renders, queues and blocks until answered.
+
+    Returns:
+        ``labels``: what ``query()`` returned, in the order asked; ``starts``: the (start0, start1) pairs.
+    """
+    human = {"label_dir": str(store.directory), "run_name": RUN, "algorithm": "rime", "timeout_s": timeout_s}
+    human.update(announce=False, poll_s=0.05, clips={"width": 64, "height": 48})
+    env = gym.make("PbRL/Hopper-backflip-human-v0", segment_length=SEGMENT, human=human).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(2 * pairs * SEGMENT):
+        env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+    starts0 = np.arange(pairs) * SEGMENT
+    starts1 = starts0 + pairs * SEGMENT
+    try:
+        feedback = env.query(starts0, starts1)
+    finally:
+        env.close()
+    assert env.feedback_used == pairs
+    return {"labels": feedback.labels, "starts": list(zip(starts0.tolist(), starts1.tolist(), strict=True))}
+
+
+def shown_pair(page: Any, previous: str | None) -> str:
+    """Wait until a new pair is shown with both clips loaded and the buttons live; return its id."""
+    page.wait_for_function(
+        """(previous) => {
+            const box = document.getElementById("pair");
+            const clips = ["clip-left", "clip-right"].map((id) => document.getElementById(id));
+            return box.dataset.pair && box.dataset.pair !== previous && !box.hidden
+                && clips.every((img) => img.complete && img.naturalWidth > 0)
+                && !document.getElementById("btn-left").disabled;
+        }""",
+        arg=previous,
+    )
+    return page.get_attribute("#pair", "data-pair")
+
+
+def test_labels_given_in_the_browser_reach_the_waiting_run(browser, served):
+    store, server = served
+    token = store.add_labeller("alice")
+    page = browser.new_page()
+    page.set_default_timeout(TIMEOUT_S * 1000)
+    problems: list[str] = []
+    page.on("console", lambda message: message.type in ("error", "warning") and problems.append(message.text))
+    page.on("pageerror", lambda error: problems.append(str(error)))
+
+    page.goto(f"{server.url}/?token={token}")
+    page.wait_for_function("() => document.getElementById('status').textContent === 'Nothing to label yet'")
+    assert page.is_disabled("#btn-left") and page.is_hidden("#pair")
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        run = pool.submit(training_run_waits_for_labels, store, 10, TIMEOUT_S)
+        given: dict[str, str] = {}
+        pair_id = shown_pair(page, None)  # found by polling, without a reload
+        assert page.text_content("#waiting") == "waiting: run 1 (session 1, 10 pairs)"
+        assert page.text_content("#pending") == "10 pairs waiting"
+        for step, answer in enumerate(CLICKS):
+            given[pair_id] = answer
+            page.click(f"#btn-{answer}")
+            pair_id = shown_pair(page, pair_id)
+            assert page.text_content("#answered") == f"{step + 1} answered by you"
+        for step, (key, answer) in enumerate(KEYS):
+            given[pair_id] = answer
+            page.keyboard.press(key)
+            if step < len(KEYS) - 1:
+                pair_id = shown_pair(page, pair_id)
+        got = run.result(timeout=TIMEOUT_S)
+
+    page.wait_for_function("() => document.getElementById('status').textContent === 'Nothing to label yet'")
+    assert page.text_content("#answered") == "10 answered by you"
+    assert page.text_content("#waiting") == "no run is waiting"
+    assert RUN not in page.content() and "rime" not in page.content()
+    page.close()
+
+    # query() returned, for each pair it asked, exactly the answer given to that pair in the browser.
+    assert len(given) == 10
+    stored = {pair_id: row for pair_id, row in zip(given, store.labels(list(given)), strict=True)}
+    assert {row.labeller for row in stored.values()} == {"alice"}
+    answer_of = {(row.start0, row.start1): given[pair_id] for pair_id, row in stored.items()}
+    assert set(answer_of) == set(got["starts"])
+    for pair, label in zip(got["starts"], got["labels"].tolist(), strict=True):
+        expected = LABEL_VALUES[answer_of[pair]]
+        assert math.isnan(label) if expected is None else label == expected, (pair, answer_of[pair], label)
+    assert problems == []
+
+
+def test_a_fast_double_press_answers_only_the_pair_shown_and_a_conflict_moves_on(browser, served):
+    store, server = served
+    token = store.add_labeller("alice")
+    store.add_labeller("bob")
+    store.open_run(RUN, "PbRL/Walker-walk-human-v0")
+    pair_ids = add_session(store, RUN, 1, 3)
+    page = browser.new_page()
+    page.set_default_timeout(TIMEOUT_S * 1000)
+    posts: list[str] = []
+    page.on("request", lambda request: request.method == "POST" and posts.append(request.post_data))
+    page.goto(f"{server.url}/?token={token}")
+
+    first = shown_pair(page, None)
+    # Three presses in one task: only the first may count, the buttons are off until the next pair loads.
+    page.evaluate(
+        """() => { for (const key of ["a", "a", "d"]) {
+            document.dispatchEvent(new KeyboardEvent("keydown", { key, bubbles: true }));
+        } }"""
+    )
+    second = shown_pair(page, first)
+    assert len(posts) == 1 and json.loads(posts[0]) == {"pair": first, "label": "left"}
+    labels = dict(zip(pair_ids, store.labels(pair_ids), strict=True))
+    assert [pair_id for pair_id in pair_ids if labels[pair_id].labelled] == [first]
+    assert labels[first].label == 0.0
+
+    # Bob answers the pair alice is looking at: her answer is refused (409) and the page moves on.
+    assert store.record_label(second, "right", "bob")
+    page.click("#btn-left")
+    third = shown_pair(page, second)
+    assert "answered that pair first" in page.text_content("#status")
+    assert {first, second, third} == set(pair_ids)
+    assert store.labels([second])[0].labeller == "bob" and store.labels([second])[0].label == 1.0
+    assert not store.labels([third])[0].labelled
+    page.close()

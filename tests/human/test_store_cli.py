@@ -1,0 +1,123 @@
+"""The labelling directory's store, the dataset export and the ``pbrl-label`` commands."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import urllib.request
+
+import numpy as np
+import pytest
+from human_helpers import SEGMENT, Labeller, human_env
+
+from pbrl_envs.human import LabelStore, load_dataset, write_dataset
+from pbrl_envs.human.cli import main
+from pbrl_envs.human.store import NewPair, new_pair_id
+
+
+def _pair(start0: int, start1: int) -> NewPair:
+    pair_id = new_pair_id()
+    segment = np.full((4, 2), start0, dtype=np.float32)
+    return NewPair(
+        pair_id, start0, start1, f"{pair_id}-0.webp", f"{pair_id}-1.webp", segment, segment, segment, segment
+    )
+
+
+def test_the_first_answer_stands_and_every_answer_survives_a_restart(tmp_path):
+    store = LabelStore(tmp_path)
+    store.open_run("a", "PbRL/Hopper-backflip-human-v0")
+    pair = _pair(0, 10)
+    store.add_pairs("a", 1, [pair])
+    assert store.record_label(pair.pair_id, "equal", "bob")
+    assert not store.record_label(pair.pair_id, "left", "carol")
+    reopened = LabelStore(tmp_path, create=False)  # a new process opening the same directory
+    (row,) = reopened.labels([pair.pair_id])
+    assert (row.labelled, row.label, row.labeller) == (True, 0.5, "bob")
+    assert row.labelled_at is not None and row.labelled_at > 0
+
+
+def test_malformed_answers_and_names_are_refused_and_store_nothing(tmp_path):
+    store = LabelStore(tmp_path)
+    store.open_run("a", "env")
+    pair = _pair(0, 10)
+    store.add_pairs("a", 1, [pair])
+    with pytest.raises(ValueError, match=r"label 'up' is not one of \['equal', 'left', 'right', 'skip'\]"):
+        store.record_label(pair.pair_id, "up", "bob")
+    with pytest.raises(ValueError, match="is not 32 hex digits"):
+        store.record_label("../../etc/passwd", "left", "bob")
+    with pytest.raises(KeyError):
+        store.record_label("0" * 32, "left", "bob")
+    assert not store.labels([pair.pair_id])[0].labelled
+    with pytest.raises(ValueError, match="labeller name 'x y' is not allowed"):
+        store.add_labeller("x y")
+    with pytest.raises(ValueError, match="already exists"):
+        store.open_run("a", "another-env")
+    with pytest.raises(ValueError, match="leaves the clip folder"):
+        store.clip_file("../labels.sqlite")
+    with pytest.raises(FileNotFoundError, match="is not a labelling directory"):
+        LabelStore(tmp_path / "typo", create=False)
+
+
+def test_export_holds_every_answer_with_its_segments_and_loads_back(tmp_path):
+    env = human_env(tmp_path, run_name="run-a", algorithm="pebble")
+    person = Labeller(LabelStore(tmp_path), "bob", lambda a, b: "left" if a < 30 else "skip", count=4)
+    person.start()
+    env.query([0, 20, 40, 60], [100, 120, 140, 160])
+    person.join()
+    data = load_dataset(write_dataset(LabelStore(tmp_path), tmp_path / "out" / "prefs.npz"))
+    assert data["observations0"].shape == (4, SEGMENT, 11) and data["actions1"].shape == (4, SEGMENT, 3)
+    np.testing.assert_array_equal(data["observations0"][1], env.segment(20).observations)
+    np.testing.assert_array_equal(data["actions1"][3], env.segment(160).actions)
+    np.testing.assert_array_equal(data["labels"], [0.0, 0.0, np.nan, np.nan])
+    assert data["start0"].tolist() == [0, 20, 40, 60] and data["session"].tolist() == [1, 1, 1, 1]
+    assert set(data["labeller"].tolist()) == {"bob"} and set(data["run"].tolist()) == {"run-a"}
+    assert '"algorithm": "pebble"' in str(data["run_info"][0])
+    assert "rewards" not in data  # the true reward stays hidden
+    with pytest.raises(ValueError, match=r"run 'run-b' is not in .*its runs are \['run-a'\]"):
+        write_dataset(LabelStore(tmp_path), tmp_path / "x.npz", run="run-b")
+    np.savez(tmp_path / "other.npz", labels=np.zeros(2))
+    with pytest.raises(ValueError, match="not a pbrl_envs preference file"):
+        load_dataset(tmp_path / "other.npz")
+    env.close()
+
+
+def test_the_command_line_adds_labellers_shows_status_and_exports(tmp_path, capsys):
+    assert main(["add-labeller", "--dir", str(tmp_path), "alice"]) == 0
+    token = capsys.readouterr().out.splitlines()[1]
+    store = LabelStore(tmp_path)
+    assert store.labeller_for_token(token) == "alice"
+    store.open_run("r1", "PbRL/Hopper-backflip-human-v0", labeller="alice")
+    pairs = [_pair(0, 10), _pair(20, 30)]
+    store.add_pairs("r1", 1, pairs)
+    store.record_label(pairs[0].pair_id, "right", "alice")
+    assert main(["status", "--dir", str(tmp_path)]) == 0
+    status = capsys.readouterr().out
+    assert (
+        "labellers alice" in status and "run 1 r1 (PbRL/Hopper-backflip-human-v0, only alice): 1/2" in status
+    )
+    out = tmp_path / "prefs.npz"
+    assert main(["export", "--dir", str(tmp_path), "--out", str(out), "--include-unlabelled"]) == 0
+    assert load_dataset(out)["labelled"].tolist() == [True, False]
+    with pytest.raises(SystemExit) as exit_info:
+        main(["add-labeller", "--dir", str(tmp_path), "alice"])
+    assert exit_info.value.code == 2 and "labeller 'alice' already exists" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["status", "--dir", str(tmp_path / "missing")])
+    assert "is not a labelling directory" in capsys.readouterr().err
+
+
+def test_pbrl_label_serve_binds_to_this_machine_and_answers_with_a_token(tmp_path):
+    token = LabelStore(tmp_path).add_labeller("alice")
+    command = [sys.executable, "-m", "pbrl_envs.human.cli", "serve", "--dir", str(tmp_path), "--port", "0"]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    try:
+        server.stdout.readline()
+        url = re.search(r"Open (http://\S+)/\?token=", server.stdout.readline()).group(1)
+        assert url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(f"{url}/api/next?token={token}", timeout=30) as reply:
+            assert json.load(reply) == {"pair": None, "labeller": "alice", "answered": 0, "waiting": []}
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
