@@ -15,19 +15,9 @@ import threading
 import time
 from pathlib import Path
 
+from pbrl_envs.human.browser import CHROMIUM, launch_chromium
 from pbrl_envs.human.server import make_server
 from pbrl_envs.human.store import LabelStore
-
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 PAGE_READY = """() => {
     const status = document.getElementById("status").textContent;
@@ -55,7 +45,7 @@ def screenshot(
     thread.start()
     try:
         with sync_playwright() as playwright:
-            browser = playwright.chromium.launch(executable_path=str(chromium), args=CHROMIUM_ARGS)
+            browser = launch_chromium(playwright, chromium)
             try:
                 page = browser.new_page(viewport={"width": width, "height": height})
                 page.goto(f"{server.url}/?token={token}")
@@ -81,7 +71,7 @@ def main() -> None:
         "--token", required=True, help="a labeller's token (pbrl-label add-labeller prints one)"
     )
     parser.add_argument("--out", type=Path, default=Path("docs/labelling_page.png"), help="PNG to write")
-    parser.add_argument("--chromium", type=Path, default=Path("/usr/bin/chromium"), help="Chromium binary")
+    parser.add_argument("--chromium", type=Path, default=CHROMIUM, help="Chromium binary")
     parser.add_argument("--width", type=int, default=1200, help="viewport width in pixels")
     parser.add_argument("--height", type=int, default=860, help="viewport height in pixels")
     parser.add_argument("--settle", type=float, default=0.5, help="seconds to wait once the page is ready")

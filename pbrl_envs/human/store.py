@@ -70,6 +70,12 @@ CREATE TABLE IF NOT EXISTS pairs (
 CREATE INDEX IF NOT EXISTS pending ON pairs (labelled, shuffle_key);
 """
 
+_PENDING_FOR_LABELLER = (
+    "FROM pairs p JOIN runs r ON r.run = p.run "
+    "WHERE p.labelled = 0 AND (r.labeller IS NULL OR r.labeller = ?)"
+)
+"""The unlabelled pairs one labeller may answer (the parameter is the labeller's name)."""
+
 
 @dataclass(frozen=True)
 class NewPair:
@@ -392,9 +398,7 @@ class LabelStore:
         """The unlabelled pair ``labeller`` should see next, drawn across every run by a random key."""
         with self._transaction() as db:
             row = db.execute(
-                "SELECT p.pair_id, p.clip0, p.clip1 FROM pairs p JOIN runs r ON r.run = p.run "
-                "WHERE p.labelled = 0 AND (r.labeller IS NULL OR r.labeller = ?) "
-                "ORDER BY p.shuffle_key LIMIT 1",
+                f"SELECT p.pair_id, p.clip0, p.clip1 {_PENDING_FOR_LABELLER} ORDER BY p.shuffle_key LIMIT 1",
                 (labeller,),
             ).fetchone()
         return None if row is None else PendingPair(*row)
@@ -456,8 +460,7 @@ class LabelStore:
         """The runs with pairs this labeller may answer, by number."""
         with self._transaction() as db:
             rows = db.execute(
-                "SELECT r.number, MAX(p.session), COUNT(*) FROM pairs p JOIN runs r ON r.run = p.run "
-                "WHERE p.labelled = 0 AND (r.labeller IS NULL OR r.labeller = ?) "
+                f"SELECT r.number, MAX(p.session), COUNT(*) {_PENDING_FOR_LABELLER} "
                 "GROUP BY r.number ORDER BY r.number",
                 (labeller,),
             ).fetchall()

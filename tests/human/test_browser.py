@@ -20,22 +20,12 @@ import numpy as np
 import pytest
 from test_server import add_session
 
+from pbrl_envs.human.browser import CHROMIUM, launch_chromium
 from pbrl_envs.human.server import LabelServer, make_server
 from pbrl_envs.human.store import LABEL_VALUES, LabelStore
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 RUN = "backflip-rime-seed0"
 SEGMENT = 10
 """Short segments: ten pairs render in about a second."""
@@ -67,7 +57,7 @@ def browser() -> Iterator[Any]:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        chromium = launch_chromium(playwright)
         try:
             yield chromium
         finally:

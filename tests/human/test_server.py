@@ -122,8 +122,8 @@ def raw(server: LabelServer, method: str, path: str, headers: dict[str, str], bo
         connection.close()
 
 
-def post_label(server: LabelServer, token: str, pair: Any, label: Any) -> Reply:
-    body = json.dumps({"pair": pair, "label": label}).encode()
+def post_body(server: LabelServer, token: str, body: bytes) -> Reply:
+    """POST ``body`` as JSON to the label route."""
     return fetch(
         server,
         "/api/label",
@@ -132,6 +132,10 @@ def post_label(server: LabelServer, token: str, pair: Any, label: Any) -> Reply:
         data=body,
         headers={"Content-Type": "application/json"},
     )
+
+
+def post_label(server: LabelServer, token: str, pair: Any, label: Any) -> Reply:
+    return post_body(server, token, json.dumps({"pair": pair, "label": label}).encode())
 
 
 @pytest.fixture
@@ -266,14 +270,7 @@ BAD_BODIES = [
 @pytest.mark.parametrize(("body", "message"), BAD_BODIES)
 def test_malformed_bodies_are_refused_with_400(store, alice, pair_ids, body, message):
     with running(store) as server:
-        reply = fetch(
-            server,
-            "/api/label",
-            bearer=alice,
-            method="POST",
-            data=body,
-            headers={"Content-Type": "application/json"},
-        )
+        reply = post_body(server, alice, body)
     assert reply.status == 400
     error = reply.json()["error"]
     assert message in error
@@ -352,14 +349,7 @@ def test_a_body_over_the_cap_is_413_and_nothing_is_stored(store, alice, pair_ids
     padding = "x" * MAX_BODY_BYTES
     body = json.dumps({"pair": pair_ids[0], "label": "left", "padding": padding}).encode()
     with running(store) as server:
-        reply = fetch(
-            server,
-            "/api/label",
-            bearer=alice,
-            method="POST",
-            data=body,
-            headers={"Content-Type": "application/json"},
-        )
+        reply = post_body(server, alice, body)
         assert reply.status == 413
         assert str(MAX_BODY_BYTES) in reply.json()["error"]
         # A huge declared length is refused without waiting for the body.
