@@ -64,7 +64,7 @@ CREATE TABLE IF NOT EXISTS pairs (
     pair_id TEXT PRIMARY KEY, run TEXT NOT NULL REFERENCES runs(run), session INTEGER NOT NULL,
     position INTEGER NOT NULL, start0 INTEGER NOT NULL, start1 INTEGER NOT NULL,
     clip0 TEXT NOT NULL, clip1 TEXT NOT NULL, shuffle_key TEXT NOT NULL, created REAL NOT NULL,
-    segment0 BLOB NOT NULL, segment1 BLOB NOT NULL,
+    segment0 BLOB NOT NULL, segment1 BLOB NOT NULL, swapped INTEGER NOT NULL,
     labelled INTEGER NOT NULL DEFAULT 0, label REAL, labeller TEXT, labelled_at REAL,
     UNIQUE (run, start0, start1));
 CREATE INDEX IF NOT EXISTS pending ON pairs (labelled, shuffle_key);
@@ -75,6 +75,9 @@ _PENDING_FOR_LABELLER = (
     "WHERE p.labelled = 0 AND (r.labeller IS NULL OR r.labeller = ?)"
 )
 """The unlabelled pairs one labeller may answer (the parameter is the labeller's name)."""
+
+_LABEL_COLUMNS = "pair_id, start0, start1, labelled, label, labeller, labelled_at, swapped"
+"""The columns a :class:`StoredLabel` is made from, in its fields' order."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,7 @@ class NewPair:
         actions0: float32 ``(H, act_dim)``.
         observations1: float32 ``(H, obs_dim)`` of the second segment.
         actions1: float32 ``(H, act_dim)``.
+        swapped: Show the second segment on the left (answers are turned back into the run's order).
     """
 
     pair_id: str
@@ -102,6 +106,7 @@ class NewPair:
     actions0: np.ndarray
     observations1: np.ndarray
     actions1: np.ndarray
+    swapped: bool = False
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,7 @@ class StoredLabel:
         label: 0.0 left, 1.0 right, 0.5 equal, NaN skipped or not yet labelled.
         labeller: Who answered, or ``None``.
         labelled_at: Unix time of the answer, or ``None``.
+        swapped: The page showed the second segment on the left (``label`` is in the run's order).
     """
 
     pair_id: str
@@ -125,6 +131,7 @@ class StoredLabel:
     label: float
     labeller: str | None
     labelled_at: float | None
+    swapped: bool = False
 
 
 @dataclass(frozen=True)
@@ -133,8 +140,8 @@ class PendingPair:
 
     Attributes:
         pair_id: The pair's random id.
-        clip0: Clip file name of the left segment.
-        clip1: Clip file name of the right segment.
+        clip0: Clip file name of the segment shown on the left.
+        clip1: Clip file name of the segment shown on the right.
     """
 
     pair_id: str
@@ -331,8 +338,7 @@ class LabelStore:
             return [
                 _stored(
                     db.execute(
-                        "SELECT pair_id, start0, start1, labelled, label, labeller, labelled_at FROM pairs "
-                        "WHERE run = ? AND start0 = ? AND start1 = ?",
+                        f"SELECT {_LABEL_COLUMNS} FROM pairs WHERE run = ? AND start0 = ? AND start1 = ?",
                         (run, int(a), int(b)),
                     ).fetchone()
                 )
@@ -351,7 +357,8 @@ class LabelStore:
                     raise ValueError(f"pair id {pair.pair_id!r} is not 32 hex digits")
                 db.execute(
                     "INSERT INTO pairs (pair_id, run, session, position, start0, start1, clip0, clip1, "
-                    "shuffle_key, created, segment0, segment1) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "shuffle_key, created, segment0, segment1, swapped) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         pair.pair_id,
                         run,
@@ -365,6 +372,7 @@ class LabelStore:
                         now,
                         _array_bytes(observations=pair.observations0, actions=pair.actions0),
                         _array_bytes(observations=pair.observations1, actions=pair.actions1),
+                        int(bool(pair.swapped)),
                     ),
                 )
 
@@ -383,8 +391,7 @@ class LabelStore:
         with self._transaction() as db:
             rows = [
                 db.execute(
-                    "SELECT pair_id, start0, start1, labelled, label, labeller, labelled_at FROM pairs "
-                    "WHERE pair_id = ?",
+                    f"SELECT {_LABEL_COLUMNS} FROM pairs WHERE pair_id = ?",
                     (pair_id,),
                 ).fetchone()
                 for pair_id in pair_ids
@@ -398,13 +405,20 @@ class LabelStore:
         """The unlabelled pair ``labeller`` should see next, drawn across every run by a random key."""
         with self._transaction() as db:
             row = db.execute(
-                f"SELECT p.pair_id, p.clip0, p.clip1 {_PENDING_FOR_LABELLER} ORDER BY p.shuffle_key LIMIT 1",
+                f"SELECT p.pair_id, p.clip0, p.clip1, p.swapped {_PENDING_FOR_LABELLER} "
+                "ORDER BY p.shuffle_key LIMIT 1",
                 (labeller,),
             ).fetchone()
-        return None if row is None else PendingPair(*row)
+        if row is None:
+            return None
+        pair_id, clip0, clip1, swapped = row
+        return PendingPair(pair_id, clip1, clip0) if swapped else PendingPair(pair_id, clip0, clip1)
 
     def record_label(self, pair_id: Any, answer: Any, labeller: str) -> bool:
         """Store ``labeller``'s answer (``left``, ``right``, ``equal`` or ``skip``) to a pair, durably.
+
+        ``left`` and ``right`` are the sides the page showed; a pair shown swapped is stored in the
+        run's order (``left`` then means the second segment, label 1.0).
 
         Returns:
             ``True`` if stored; ``False`` if the pair had been answered already (the first answer stands).
@@ -418,13 +432,16 @@ class LabelStore:
         label = parse_label(answer)
         with self._transaction(write=True) as db:
             row = db.execute(
-                "SELECT p.labelled, r.labeller FROM pairs p JOIN runs r ON r.run = p.run WHERE pair_id = ?",
+                "SELECT p.labelled, r.labeller, p.swapped FROM pairs p JOIN runs r ON r.run = p.run "
+                "WHERE pair_id = ?",
                 (pair_id,),
             ).fetchone()
             if row is None or row[1] not in (None, labeller):
                 raise KeyError(f"no pair {pair_id} for labeller {labeller!r}")
             if row[0]:
                 return False
+            if row[2] and label in (0.0, 1.0):
+                label = 1.0 - label
             db.execute(
                 "UPDATE pairs SET labelled = 1, label = ?, labeller = ?, labelled_at = ? WHERE pair_id = ?",
                 (label, labeller, time.time(), pair_id),
@@ -443,18 +460,18 @@ class LabelStore:
         return path
 
     def clip_for(self, pair_id: str, side: int, labeller: str) -> Path | None:
-        """The clip file of side 0 or 1 of a pair this labeller may see, or ``None``."""
+        """The clip shown on side 0 (left) or 1 (right) of a pair this labeller may see, or ``None``."""
         if not isinstance(pair_id, str) or not PAIR_ID_PATTERN.fullmatch(pair_id) or side not in (0, 1):
             return None
         with self._transaction() as db:
             row = db.execute(
-                "SELECT p.clip0, p.clip1, r.labeller FROM pairs p JOIN runs r ON r.run = p.run "
+                "SELECT p.clip0, p.clip1, r.labeller, p.swapped FROM pairs p JOIN runs r ON r.run = p.run "
                 "WHERE pair_id = ?",
                 (pair_id,),
             ).fetchone()
         if row is None or row[2] not in (None, labeller):
             return None
-        return self.clip_file(row[side])
+        return self.clip_file(row[1 - side if row[3] else side])
 
     def waiting_runs(self, labeller: str) -> list[WaitingRun]:
         """The runs with pairs this labeller may answer, by number."""
@@ -499,7 +516,7 @@ class LabelStore:
 def _stored(row: tuple[Any, ...] | None) -> StoredLabel | None:
     if row is None:
         return None
-    pair_id, start0, start1, labelled, label, labeller, labelled_at = row
+    pair_id, start0, start1, labelled, label, labeller, labelled_at, swapped = row
     return StoredLabel(
         pair_id=pair_id,
         start0=int(start0),
@@ -508,6 +525,7 @@ def _stored(row: tuple[Any, ...] | None) -> StoredLabel | None:
         label=float("nan") if label is None else float(label),
         labeller=labeller,
         labelled_at=labelled_at,
+        swapped=bool(swapped),
     )
 
 

@@ -35,6 +35,10 @@ DEFAULT_LABEL_DIR = "pbrl_labels"
 """The labelling directory when neither ``label_dir`` nor ``$PBRL_LABEL_DIR`` says otherwise."""
 
 
+_SIDE_STREAM = 0x51DE5
+"""Mixed into the side coin's seed, so it is independent of the teacher's other draws."""
+
+
 class HumanFeedbackTimeout(TimeoutError):
     """Some pairs of a query were still unlabelled when the timeout expired. Nothing was charged."""
 
@@ -51,6 +55,8 @@ class HumanConfig:
         timeout_s: Seconds a query waits for its labels before raising :class:`HumanFeedbackTimeout`.
         poll_s: Seconds between looks at the store while waiting.
         announce: Print to stderr what the run is waiting for, and how to label it.
+        randomise_sides: Show each pair's first segment on the left or the right by a coin keyed on the
+            teacher seed and the pair, against people's bias for one side; answers are turned back.
         clips: How clips are rendered (:class:`pbrl_envs.human.render.ClipConfig`, or its fields).
     """
 
@@ -61,6 +67,7 @@ class HumanConfig:
     timeout_s: float = 3600.0
     poll_s: float = 0.2
     announce: bool = True
+    randomise_sides: bool = True
     clips: ClipConfig = field(default_factory=ClipConfig)
 
     def __post_init__(self) -> None:
@@ -156,6 +163,7 @@ class HumanTeacher:
             clips.append(name)
         segment0, segment1 = env.segment(start0), env.segment(start1)
         return NewPair(
+            swapped=self._swapped(env.teacher_seed, start0, start1),
             pair_id=pair_id,
             start0=start0,
             start1=start1,
@@ -166,6 +174,13 @@ class HumanTeacher:
             observations1=segment1.observations,
             actions1=segment1.actions,
         )
+
+    def _swapped(self, teacher_seed: int, start0: int, start1: int) -> bool:
+        """Whether the page shows this pair's second segment on the left: a coin keyed on the pair."""
+        if not self.config.randomise_sides:
+            return False
+        coin = np.random.default_rng([teacher_seed, _SIDE_STREAM, start0, start1])
+        return bool(coin.random() < 0.5)
 
     def _wait(self, pair_ids: list[str]) -> list[float]:
         deadline = time.monotonic() + float(self.config.timeout_s)

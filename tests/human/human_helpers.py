@@ -16,8 +16,12 @@ SEGMENT = 10
 
 
 def human_env(label_dir, steps: int = 300, **human):
-    """A stepped Hopper-backflip env with the human teacher writing into ``label_dir``."""
+    """A stepped Hopper-backflip env with the human teacher writing into ``label_dir``.
+
+    Sides are not randomised unless asked, so that "left" is the first segment in tests of other things.
+    """
     settings = {"label_dir": str(label_dir), "timeout_s": 30.0, "poll_s": 0.02, "announce": False}
+    settings["randomise_sides"] = False
     settings["clips"] = {"width": 32, "height": 24}
     env = gym.make(
         "PbRL/Hopper-backflip-human-v0", segment_length=SEGMENT, human={**settings, **human}

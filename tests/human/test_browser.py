@@ -157,11 +157,16 @@ def test_labels_given_in_the_browser_reach_the_waiting_run(browser, served):
     assert len(given) == 10
     stored = {pair_id: row for pair_id, row in zip(given, store.labels(list(given)), strict=True)}
     assert {row.labeller for row in stored.values()} == {"alice"}
-    answer_of = {(row.start0, row.start1): given[pair_id] for pair_id, row in stored.items()}
+    # Sides are randomised per pair: "left" on a swapped pair means the run's second segment.
+    answer_of = {(row.start0, row.start1): (given[pair_id], row.swapped) for pair_id, row in stored.items()}
     assert set(answer_of) == set(got["starts"])
+    assert 0 < sum(swapped for _, swapped in answer_of.values()) < 10
     for pair, label in zip(got["starts"], got["labels"].tolist(), strict=True):
-        expected = LABEL_VALUES[answer_of[pair]]
-        assert math.isnan(label) if expected is None else label == expected, (pair, answer_of[pair], label)
+        answer, swapped = answer_of[pair]
+        expected = LABEL_VALUES[answer]
+        if swapped and expected in (0.0, 1.0):
+            expected = 1.0 - expected
+        assert math.isnan(label) if expected is None else label == expected, (pair, answer, swapped, label)
     assert problems == []
 
 

@@ -83,6 +83,26 @@ def test_pairs_are_asked_once_and_each_query_is_a_session(tmp_path):
     env.close()
 
 
+def test_sides_are_a_coin_per_pair_and_answers_come_back_in_the_run_order(tmp_path):
+    env = human_env(tmp_path / "a", steps=600, randomise_sides=True)
+    starts0, starts1 = np.arange(0, 300, 10), np.arange(300, 600, 10)
+    store = LabelStore(tmp_path / "a")
+    person = Labeller(store, "bob", lambda a, b: "left", count=30)  # always the clip on the left
+    person.start()
+    labels = env.query(starts0, starts1).labels
+    person.join()
+    rows = store.find_pairs(env.human.run_name, starts0, starts1)
+    swapped = np.array([row.swapped for row in rows])
+    assert 5 < swapped.sum() < 25  # about half of 30 fair coins
+    np.testing.assert_array_equal(labels, swapped.astype(np.float32))  # "left" on a swapped pair = second
+    fixed = human_env(tmp_path / "b", steps=600)
+    person = Labeller(LabelStore(tmp_path / "b"), "bob", lambda a, b: "left", count=5)
+    person.start()
+    np.testing.assert_array_equal(fixed.query(starts0[:5], starts1[:5]).labels, np.zeros(5))
+    person.join()
+    env.close(), fixed.close()
+
+
 def test_the_run_name_survives_a_checkpoint_and_runs_keep_their_labellers(tmp_path):
     env = human_env(tmp_path, labeller="alice", run_name="rime-alice", algorithm="rime", timeout_s=0.2)
     other = human_env(tmp_path)
@@ -123,7 +143,8 @@ def test_rime_train_learns_from_people_answering_in_the_labelling_directory(tmp_
     from rime_agent.cli import main
 
     label_dir = tmp_path / "labels"
-    person = Labeller(LabelStore(label_dir), "bob", by_start, count=20, patience_s=600)
+    answers = iter(["skip", "skip", *(ANSWERS * 5)])  # two skips for certain, then all four answers in turn
+    person = Labeller(LabelStore(label_dir), "bob", lambda a, b: next(answers), count=20, patience_s=600)
     person.start()
     human = {"label_dir": str(label_dir), "announce": False, "clips": {"width": 32, "height": 24}}
     argv = ["--env", "PbRL/Hopper-backflip-human-v0", "--preset", "smoke", "--run-dir", str(tmp_path / "run")]
@@ -139,5 +160,5 @@ def test_rime_train_learns_from_people_answering_in_the_labelling_directory(tmp_
     column = {name: i for i, name in enumerate(header)}
     assert [int(row[column["asked"]]) for row in rows] == [10, 10]
     skipped = sum(int(row[column["skipped"]]) for row in rows)
-    assert skipped == list(person.given.values()).count("skip") > 0
+    assert skipped == list(person.given.values()).count("skip") >= 2
     assert int(rows[-1][column["labels"]]) == 20 - skipped  # the agent learns from every answered pair

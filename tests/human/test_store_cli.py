@@ -17,12 +17,11 @@ from pbrl_envs.human.cli import main
 from pbrl_envs.human.store import NewPair, new_pair_id
 
 
-def _pair(start0: int, start1: int) -> NewPair:
+def _pair(start0: int, start1: int, swapped: bool = False) -> NewPair:
     pair_id = new_pair_id()
     segment = np.full((4, 2), start0, dtype=np.float32)
-    return NewPair(
-        pair_id, start0, start1, f"{pair_id}-0.webp", f"{pair_id}-1.webp", segment, segment, segment, segment
-    )
+    clips = (f"{pair_id}-0.webp", f"{pair_id}-1.webp")
+    return NewPair(pair_id, start0, start1, *clips, segment, segment, segment, segment, swapped=swapped)
 
 
 def test_the_first_answer_stands_and_every_answer_survives_a_restart(tmp_path):
@@ -36,6 +35,26 @@ def test_the_first_answer_stands_and_every_answer_survives_a_restart(tmp_path):
     (row,) = reopened.labels([pair.pair_id])
     assert (row.labelled, row.label, row.labeller) == (True, 0.5, "bob")
     assert row.labelled_at is not None and row.labelled_at > 0
+
+
+def test_a_pair_shown_swapped_serves_its_clips_in_display_order_and_stores_the_run_order(tmp_path):
+    store = LabelStore(tmp_path)
+    store.open_run("a", "env")
+    plain, swapped = _pair(0, 10), _pair(20, 30, swapped=True)
+    store.add_pairs("a", 1, [plain, swapped])
+    for pair in (plain, swapped):
+        for clip in (pair.clip0, pair.clip1):
+            (store.clip_dir / clip).write_bytes(clip.encode())
+    assert store.clip_for(swapped.pair_id, 0, "bob").name == swapped.clip1  # the second segment, on the left
+    assert store.clip_for(plain.pair_id, 0, "bob").name == plain.clip0
+    shown = {pending.pair_id: pending for pending in [store.next_pair("bob")]}
+    assert all(
+        p.clip0 == (swapped.clip1 if p.pair_id == swapped.pair_id else plain.clip0) for p in shown.values()
+    )
+    for pair in (plain, swapped):
+        store.record_label(pair.pair_id, "left", "bob")
+    assert [row.label for row in store.labels([plain.pair_id, swapped.pair_id])] == [0.0, 1.0]
+    assert [row.swapped for row in store.labels([plain.pair_id, swapped.pair_id])] == [False, True]
 
 
 def test_malformed_answers_and_names_are_refused_and_store_nothing(tmp_path):
