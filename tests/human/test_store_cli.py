@@ -127,16 +127,41 @@ def test_the_command_line_adds_labellers_shows_status_and_exports(tmp_path, caps
     assert "is not a labelling directory" in capsys.readouterr().err
 
 
-def test_pbrl_label_serve_binds_to_this_machine_and_answers_with_a_token(tmp_path):
-    token = LabelStore(tmp_path).add_labeller("alice")
-    command = [sys.executable, "-m", "pbrl_envs.human.cli", "serve", "--dir", str(tmp_path), "--port", "0"]
+def _start_server(label_dir) -> tuple[subprocess.Popen, str]:
+    command = [sys.executable, "-m", "pbrl_envs.human.cli", "serve", "--dir", str(label_dir), "--port", "0"]
     server = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    server.stdout.readline()
+    return server, re.search(r"Open (http://\S+)/\?token=", server.stdout.readline()).group(1)
+
+
+def _call(url: str, token: str, body: dict | None = None) -> dict:
+    data = None if body is None else json.dumps(body).encode()
+    request = urllib.request.Request(url, data=data, headers={"Authorization": f"Bearer {token}"})
+    if data is not None:
+        request.add_header("Content-Type", "application/json")
+    with urllib.request.urlopen(request, timeout=30) as reply:
+        return json.load(reply)
+
+
+def test_pbrl_label_serve_binds_here_and_a_killed_server_loses_no_answer(tmp_path):
+    store = LabelStore(tmp_path)
+    token = store.add_labeller("alice")
+    store.open_run("r1", "PbRL/Hopper-backflip-human-v0")
+    pairs = [_pair(0, 10), _pair(20, 30)]
+    store.add_pairs("r1", 1, pairs)
+    server, url = _start_server(tmp_path)
     try:
-        server.stdout.readline()
-        url = re.search(r"Open (http://\S+)/\?token=", server.stdout.readline()).group(1)
         assert url.startswith("http://127.0.0.1:")
-        with urllib.request.urlopen(f"{url}/api/next?token={token}", timeout=30) as reply:
-            assert json.load(reply) == {"pair": None, "labeller": "alice", "answered": 0, "waiting": []}
+        first = _call(f"{url}/api/next", token)["pair"]["id"]
+        assert _call(f"{url}/api/label", token, {"pair": first, "label": "right"}) == {"stored": True}
+    finally:
+        server.kill()  # SIGKILL: no shutdown code runs
+        server.wait(timeout=30)
+    assert LabelStore(tmp_path, create=False).labels([first])[0].labelled
+    server, url = _start_server(tmp_path)  # a restarted server carries on with the other pair
+    try:
+        progress = _call(f"{url}/api/next", token)
+        assert progress["answered"] == 1 and progress["pair"]["id"] != first
     finally:
         server.terminate()
         server.wait(timeout=30)
