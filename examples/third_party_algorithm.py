@@ -126,8 +126,12 @@ class PrefSAC:
             learning_starts=seed_steps, policy_kwargs={"net_arch": list(net_arch)}, seed=seed,
             device=config.device,
         )  # fmt: skip
-        self.first0: list[np.ndarray] = []
-        self.first1: list[np.ndarray] = []
+        # Each labelled pair's segments are copied when asked: the env's history is bounded, so a segment
+        # asked early is gone from it later in a long run (step ids below ``oldest_step_id``).
+        self.pairs: list[np.ndarray] = []
+        """int64 ``(count, 2)`` step ids of each session's pairs."""
+        self.segments0: list[tuple[np.ndarray, np.ndarray]] = []
+        self.segments1: list[tuple[np.ndarray, np.ndarray]] = []
         self.labels: list[np.ndarray] = []
 
     def learn(self, total_steps: int) -> PrefSAC:
@@ -147,8 +151,9 @@ class PrefSAC:
             return
         pairs = self.rng.choice(starts, size=(count, 2))
         feedback = self.pbrl.query(pairs[:, 0], pairs[:, 1])
-        self.first0.append(pairs[:, 0])
-        self.first1.append(pairs[:, 1])
+        self.pairs.append(pairs)
+        self.segments0.append(self._segments(pairs[:, 0]))
+        self.segments1.append(self._segments(pairs[:, 1]))
         self.labels.append(feedback.labels)
         self._fit()
         self._relabel()
@@ -164,21 +169,19 @@ class PrefSAC:
         oldest = max(self.pbrl.oldest_step_id, int(ids[-1]) - self.recent_steps)
         return starts[starts >= oldest]
 
-    def _segments(self, starts: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    def _segments(self, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """float32 ``(N, H, obs_dim)`` observations and ``(N, H, act_dim)`` actions of the segments."""
         segments = [self.pbrl.segment(int(s)) for s in starts]
-        obs = torch.as_tensor(np.stack([s.observations for s in segments]))
-        actions = torch.as_tensor(np.stack([s.actions for s in segments]))
-        return obs, actions
+        return np.stack([s.observations for s in segments]), np.stack([s.actions for s in segments])
 
     def _fit(self) -> None:
         labels = np.concatenate(self.labels)
         keep = ~np.isnan(labels)
-        starts0, starts1 = np.concatenate(self.first0)[keep], np.concatenate(self.first1)[keep]
         target = torch.as_tensor(labels[keep])
         if len(target) == 0:
             return
-        obs0, act0 = self._segments(starts0)
-        obs1, act1 = self._segments(starts1)
+        obs0, act0 = _stacked(self.segments0, keep)
+        obs1, act1 = _stacked(self.segments1, keep)
         for _ in range(self.epochs):
             order = torch.randperm(len(target), generator=self.generator)
             for batch in order.split(128):
@@ -197,6 +200,11 @@ class PrefSAC:
         for start in range(0, n, 8192):
             stop = min(start + 8192, n)
             buffer.rewards[start:stop, 0] = self.reward.rewards(obs[start:stop], actions[start:stop])
+
+
+def _stacked(sessions: list[tuple[np.ndarray, np.ndarray]], keep: np.ndarray) -> tuple[torch.Tensor, ...]:
+    """Every session's (observations, actions), concatenated, rows ``keep`` only, as tensors."""
+    return tuple(torch.as_tensor(np.concatenate(part)[keep]) for part in zip(*sessions, strict=True))
 
 
 class _Sessions(BaseCallback):

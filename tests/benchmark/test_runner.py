@@ -51,6 +51,25 @@ def test_registry_loads_module_attr_and_files():
     assert prefsac.__name__ == "PrefSAC"
 
 
+def test_the_third_party_example_keeps_its_labelled_segments_past_the_env_history():
+    # A 300-step history and sessions every 300 steps: by the third session the first session's segments
+    # are evicted from the env, which crashed the example's refit (seen at 109k steps of the cpu sweep).
+    prefsac = registry.load_algorithm(f"{REPO}/examples/third_party_algorithm.py:PrefSAC")
+    env = gym.make(FAST_ENV, history_capacity=300)
+    config = algorithm.AlgorithmConfig(
+        total_steps=1200, preset="smoke", overrides={"sessions": 3, "epochs": 1}
+    )
+    agent = prefsac(env, 0, config)
+    agent.learn(1200)
+    assert len(agent.pairs) >= 3 and agent.pbrl.oldest_step_id > agent.pairs[0].max()
+    # The kept copies are those segments: SB3's replay buffer (never wrapped here) holds step i at row i.
+    seen = agent.model.replay_buffer.observations[:, 0]
+    h = agent.pbrl.segment_length
+    for (start0, _), observations in zip(agent.pairs[0], agent.segments0[0][0], strict=True):
+        np.testing.assert_array_equal(observations, seen[start0 : start0 + h])
+    env.close()
+
+
 @pytest.mark.parametrize(
     ("name", "message"),
     [
