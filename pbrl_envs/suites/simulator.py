@@ -33,6 +33,8 @@ class Simulator(abc.ABC):
     """``float32`` actions."""
     reports_success: bool = False
     """Whether :meth:`step` returns a success flag (Meta-World and Fetch do)."""
+    _state_reader: tuple[Any, int, int] | None = None
+    """``mj_getState``, the state bits and the state size, looked up at the first :meth:`physics_state`."""
 
     @abc.abstractmethod
     def reset(self, seed: int | None) -> np.ndarray:
@@ -57,12 +59,15 @@ class Simulator(abc.ABC):
         Recorded at every step when segments are to be shown to people, so that a clip is rendered later
         from these states and nothing is simulated twice.
         """
-        import mujoco
-
         model, data = self.mujoco()
-        spec = render_state_spec()
-        state = np.empty(mujoco.mj_stateSize(model, spec), dtype=np.float64)
-        mujoco.mj_getState(model, data, state, spec)
+        if self._state_reader is None:  # once: this runs at every step of a human run
+            import mujoco
+
+            spec = render_state_spec()
+            self._state_reader = (mujoco.mj_getState, spec, mujoco.mj_stateSize(model, spec))
+        get_state, spec, size = self._state_reader
+        state = np.empty(size, dtype=np.float64)
+        get_state(model, data, state, spec)
         return state
 
     def configure_camera(self, camera: Any, model: Any) -> None:
