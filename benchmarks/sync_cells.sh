@@ -8,7 +8,11 @@ cp "$src/sweep.json" "$dst/"
 for cell in "$src"/cells/*/; do
   name=$(basename "$cell")
   [ -f "$cell/record.json" ] || continue
-  mkdir -p "$dst/cells/$name/work"
+  mkdir -p "$dst/cells/$name"
   cp "$cell/record.json" "$dst/cells/$name/"
-  find "$cell/work" -maxdepth 1 -type f ! -name model.pt -exec cp {} "$dst/cells/$name/work/" \;
+  # An algorithm need not write a work folder (the third-party example writes none).
+  if [ -d "$cell/work" ]; then
+    mkdir -p "$dst/cells/$name/work"
+    find "$cell/work" -maxdepth 1 -type f ! -name model.pt -exec cp {} "$dst/cells/$name/work/" \;
+  fi
 done
