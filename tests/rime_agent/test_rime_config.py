@@ -151,6 +151,13 @@ def test_cli_values_are_parsed_by_field_type():
         (["--preset", "smoke"], "--env is required"),
         (["--resume", "/nonexistent/run"], "not a run directory"),
         (["--resume", "/tmp", "--seed", "1", "--sac.tau", "0.01"], "drop --sac.tau"),
+        (["--env", FAST_ENV, "--env-kwargs", "[1]"], "must be a JSON object of gym.make keyword arguments"),
+        (["--env", FAST_ENV, "--env-kwargs", "{human"], "not JSON"),
+        (
+            ["--env", "PbRL/Hopper-backflip-human-v0", "--env-kwargs", '{"human": {"timeout": 1}}'],
+            "unknown human teacher fields ['timeout']",
+        ),
+        (["--resume", "/tmp", "--env-kwargs", '{"a": 1}'], "drop --env-kwargs"),
     ],
 )
 def test_cli_errors_name_the_bad_value(argv, message, capsys):
