@@ -387,11 +387,15 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def segment(self, start: int) -> Segment:
         """The observations, actions and step ids of the segment starting at ``start``."""
+        return self._history.segment(self._held_start(start), self.segment_length)
+
+    def _held_start(self, start: int) -> int:
+        """``start`` as an int, if it begins a held segment of one episode; else ``ValueError``."""
         starts = _starts([start], "start")
         if self._history.num_steps == 0:
             raise ValueError("no step has been taken in this run yet: there are no segments")
         self._history.check_starts(starts, self.segment_length, "start")
-        return self._history.segment(int(starts[0]), self.segment_length)
+        return int(starts[0])
 
     def segment_physics(self, start: int) -> np.ndarray:
         """float64 ``(H, state_dim)``: the physics state of each step of a segment, for rendering it.
@@ -401,8 +405,8 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         if self._history.physics is None:
             raise ValueError("this env does not record physics states: make it with record_physics=True")
-        self.segment(start)
-        return self._history.physics[self._history.slots(np.array([start]), self.segment_length)[0]].copy()
+        slots = self._history.slots(np.array([self._held_start(start)]), self.segment_length)[0]
+        return self._history.physics[slots]
 
     def feedback_log(self) -> FeedbackLog:
         """Every answered query of this run, with the truth behind it. For evaluation only."""
