@@ -325,8 +325,8 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
 
         first_id = self._log_size()
         query_ids = np.arange(first_id, first_id + len(s0), dtype=np.int64)
-        for i, (a, b) in enumerate(zip(s0.tolist(), s1.tolist(), strict=True)):
-            self._answered.setdefault((min(a, b), max(a, b)), first_id + i)
+        for i, key in enumerate(_pair_keys(s0, s1)):
+            self._answered.setdefault(key, first_id + i)
         self._log_chunks.append(FeedbackLog(**rows))
         self._log_cache = None
         self._feedback_used += len(s0)
@@ -335,13 +335,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
     def _ask_human(self, s0: np.ndarray, s1: np.ndarray, oracle: Labels) -> Labels:
         """People's labels for the pairs not answered before (those are reused), against the oracle's."""
         assert self.human is not None
-        fresh = np.array(
-            [
-                (min(a, b), max(a, b)) not in self._answered
-                for a, b in zip(s0.tolist(), s1.tolist(), strict=True)
-            ],
-            dtype=bool,
-        )
+        fresh = np.array([key not in self._answered for key in _pair_keys(s0, s1)], dtype=bool)
         labels = np.full(len(s0), np.nan, dtype=np.float32)
         if fresh.any():
             labels[fresh] = self.human.label(self, s0[fresh], s1[fresh])
@@ -359,8 +353,8 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         """Give a pair asked before exactly its first answer, even if the equal/skip threshold moved."""
         if not self._answered:
             return
-        pairs = zip(rows["starts0"].tolist(), rows["starts1"].tolist(), strict=True)
-        hits = [(i, self._answered.get((min(a, b), max(a, b)))) for i, (a, b) in enumerate(pairs)]
+        keys = _pair_keys(rows["starts0"], rows["starts1"])
+        hits = [(i, self._answered.get(key)) for i, key in enumerate(keys)]
         hits = [(i, q) for i, q in hits if q is not None]
         if not hits:
             return
@@ -466,8 +460,8 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         log = FeedbackLog.from_state_dict(state["log"])
         self._log_chunks, self._log_cache = [log], log
-        for i, (a, b) in enumerate(zip(log.starts0.tolist(), log.starts1.tolist(), strict=True)):
-            self._answered.setdefault((min(a, b), max(a, b)), i)
+        for i, key in enumerate(_pair_keys(log.starts0, log.starts1)):
+            self._answered.setdefault(key, i)
         self._sim.set_rng_state(str(state["sim_rng"]))
         if self.human is not None and str(state.get("human_run", "")):
             self.human.run_name = str(state["human_run"])
@@ -538,6 +532,11 @@ def _positive_int(value: Any, name: str) -> int:
     if _nonnegative_int(value, name) == 0:
         raise ValueError(f"{name} must be positive, got {value!r}")
     return int(value)
+
+
+def _pair_keys(starts0: np.ndarray, starts1: np.ndarray) -> list[tuple[int, int]]:
+    """Each pair as (smaller start, larger start): a pair and its swap share one key."""
+    return [(min(a, b), max(a, b)) for a, b in zip(starts0.tolist(), starts1.tolist(), strict=True)]
 
 
 def _starts(values: Any, name: str) -> np.ndarray:
