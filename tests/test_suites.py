@@ -165,3 +165,20 @@ def test_rgb_array_rendering_of_every_source(task):
     env.close()
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
     assert frame.std() > 5, "a blank frame means the renderer did not draw the scene"
+
+
+@pytest.mark.parametrize("task", ["Walker-walk", "Hammer"])
+def test_render_shows_the_view_that_clips_of_segments_are_drawn_from(task):
+    from pbrl_envs.human.render import ClipConfig, ClipRenderer
+
+    env = gym.make(pbrl_envs.env_id(task), render_mode="rgb_array").unwrapped
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    frame = env.render().astype(np.int16)
+    clips = ClipRenderer(env.simulator, ClipConfig(shadows=True))
+    clip_frame = clips.frames(env.simulator.physics_state()[None])[0].astype(np.int16)
+    clips.close()
+    env.close()
+    # The free camera (dm_control's own default) or Meta-World's default view differ by 20-90 levels.
+    assert np.abs(frame - clip_frame).mean() < 2.0

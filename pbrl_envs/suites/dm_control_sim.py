@@ -39,7 +39,8 @@ class DMControlSimulator(Simulator):
         # a fixed one makes the task the same in every process. Other domains draw only at reset.
         random = np.random.RandomState(0) if domain == "lqr" else None
         self._dm_env = suite.load(domain, task, task_kwargs={"random": random, **task_kwargs})
-        render_kwargs = {"width": 320, "height": 240, **(render_kwargs or {})}
+        # camera 0, as clips use (physics.render's own default is the free camera, far from the body).
+        render_kwargs = {"width": 320, "height": 240, "camera_id": self.clip_camera, **(render_kwargs or {})}
         self._env = DmControlCompatibilityV0(
             self._dm_env, render_mode=render_mode, render_kwargs=render_kwargs
         )

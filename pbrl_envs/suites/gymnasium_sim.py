@@ -62,7 +62,12 @@ class GymnasiumSimulator(Simulator):
         self._observation: np.ndarray | None = None
 
     def configure_camera(self, camera: Any, model: Any) -> None:
-        """The env's own free or tracking camera (``default_camera_config``), as its renderer sets it up."""
+        """The env's ``default_camera_config``, tracking the body it names (``trackbodyid``).
+
+        Gymnasium's own renderer (``env.render()``) applies the same settings but keeps the camera free, so
+        its frames stay put while the body moves away; clips follow the body, which is what a person judging
+        a segment needs to see.
+        """
         import mujoco
 
         renderer = getattr(self._env.unwrapped, "mujoco_renderer", None)

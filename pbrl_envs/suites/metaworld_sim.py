@@ -37,7 +37,11 @@ class MetaWorldSimulator(Simulator):
 
         env_class = ALL_V3_ENVIRONMENTS[native_id]
         self._env = env_class(
-            render_mode=render_mode, camera_name=camera_name, width=width, height=height, **env_kwargs
+            render_mode=render_mode,
+            camera_name=self.clip_camera if camera_name is None else camera_name,
+            width=width,
+            height=height,
+            **env_kwargs,
         )
         self._env._freeze_rand_vec = False
         self._env._set_task_called = True
