@@ -1,7 +1,7 @@
 r"""``pbrl-label``: people label the segment pairs that training runs with ``teacher="human"`` ask about.
 
     pbrl-label add-labeller --dir LABEL_DIR NAME     # prints NAME's token and page address, once
-    pbrl-label serve --dir LABEL_DIR [--host 127.0.0.1] [--port 8765]
+    pbrl-label serve --dir LABEL_DIR [--host 127.0.0.1] [--port 8765] [--lease-s 300]
     pbrl-label status --dir LABEL_DIR
     pbrl-label export --dir LABEL_DIR --out prefs.npz [--run RUN] [--include-unlabelled]
 
@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from pbrl_envs.human.store import LabelStore
+from pbrl_envs.human.store import LEASE_SECONDS, LabelStore
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -27,6 +27,12 @@ def _parser() -> argparse.ArgumentParser:
     serve = commands.add_parser("serve", help="serve the labelling page")
     serve.add_argument("--host", default="127.0.0.1", help="address to bind (127.0.0.1: this machine only)")
     serve.add_argument("--port", type=int, default=8765, help="port (8765; 0 picks a free one)")
+    serve.add_argument(
+        "--lease-s",
+        type=float,
+        default=LEASE_SECONDS,
+        help=f"seconds a pair shown to one labeller is kept from the others ({LEASE_SECONDS:g})",
+    )
     commands.add_parser("status", help="runs attached to the directory and their progress")
     export = commands.add_parser("export", help="write the collected preferences as a .npz dataset")
     export.add_argument("--out", type=Path, required=True, help="the .npz file to write")
@@ -51,7 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "serve":
             from pbrl_envs.human.server import serve
 
-            serve(args.dir, host=args.host, port=args.port)
+            serve(args.dir, host=args.host, port=args.port, lease_s=args.lease_s)
         elif args.command == "status":
             _print_status(LabelStore(args.dir, create=False))
         else:

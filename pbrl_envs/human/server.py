@@ -7,7 +7,8 @@ and two clip URLs, and a waiting run is its number, its newest session and its p
 
 Routes:
     ``GET /``: the labelling page (``static/index.html``).
-    ``GET /api/next``: ``{"pair": {"id", "clips"} | null, "labeller", "answered", "waiting"}``.
+    ``GET /api/next``: ``{"pair": {"id", "clips"} | null, "labeller", "answered", "waiting"}``; the pair is
+    leased to the labeller (:meth:`LabelStore.next_pair`), null when none is free.
     ``POST /api/label``: body ``{"pair": ID, "label": "left" | "right" | "equal" | "skip"}``; 200
     ``{"stored": true}``, 409 when the pair was answered already, 400 for a malformed body, 404 for a
     pair this labeller cannot answer, 413 for a body over :data:`MAX_BODY_BYTES`.
@@ -45,7 +46,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs
 
-from pbrl_envs.human.store import LABEL_VALUES, LabelStore
+from pbrl_envs.human.store import LABEL_VALUES, LEASE_SECONDS, LabelStore
 
 MAX_BODY_BYTES = 4096
 """The largest ``POST /api/label`` body accepted; a larger one is answered 413."""
@@ -380,18 +381,22 @@ def make_server(
     return LabelServer((host, port), store, log_errors=log_errors)
 
 
-def serve(directory: str | Path, host: str = "127.0.0.1", port: int = 8765) -> None:
+def serve(
+    directory: str | Path, host: str = "127.0.0.1", port: int = 8765, lease_s: float = LEASE_SECONDS
+) -> None:
     """Serve the labelling directory ``directory`` until Ctrl-C.
 
     Args:
         directory: An existing labelling directory (``LabelStore(directory, create=False)``).
         host: The address to bind.
         port: The TCP port.
+        lease_s: Seconds a pair shown to one labeller is kept from the others.
 
     Raises:
         FileNotFoundError: ``directory`` is not a labelling directory.
+        ValueError: ``lease_s`` is not positive.
     """
-    store = LabelStore(directory, create=False)
+    store = LabelStore(directory, create=False, lease_s=lease_s)
     server = make_server(store, host, port, log_errors=True)
     print(f"Labelling {store.directory}")
     print(f"Open {server.url}/?token=YOUR_TOKEN  (each labeller uses their own token; Ctrl-C stops)")

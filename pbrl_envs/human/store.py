@@ -14,6 +14,11 @@ Layout::
 Pair ids are random (``secrets``), never derived from the run, so neither a pair id nor its order (pairs
 are served by a random key across all runs) tells a labeller which run or algorithm asked.
 
+Several people can label one experiment at once: a pair shown to one labeller is leased to them for
+``lease_s`` seconds (renewed each time it is shown again), and nobody else is shown it meanwhile, so no
+one's time goes into an answer that would be refused. A lease that runs out (the person left) frees the
+pair for the others; if both answer after all, the first answer stands.
+
 Example:
     >>> import tempfile
     >>> store = LabelStore(tempfile.mkdtemp())
@@ -41,8 +46,12 @@ from typing import Any
 
 import numpy as np
 
-SCHEMA_VERSION = "1"
-"""Stored in the database; a directory of another version is refused."""
+SCHEMA_VERSION = "2"
+"""Stored in the database; a directory of another version is refused (version 1, without leases, is
+upgraded in place when opened)."""
+
+LEASE_SECONDS = 300.0
+"""How long a pair shown to a labeller is kept from the others, by default."""
 
 LABEL_VALUES: dict[str, float | None] = {"left": 0.0, "right": 1.0, "equal": 0.5, "skip": None}
 """The answers a labeller can give, and the stored label of each (``None``: skipped, NaN in a query)."""
@@ -66,6 +75,7 @@ CREATE TABLE IF NOT EXISTS pairs (
     clip0 TEXT NOT NULL, clip1 TEXT NOT NULL, shuffle_key TEXT NOT NULL, created REAL NOT NULL,
     segment0 BLOB NOT NULL, segment1 BLOB NOT NULL, swapped INTEGER NOT NULL,
     labelled INTEGER NOT NULL DEFAULT 0, label REAL, labeller TEXT, labelled_at REAL,
+    leased_by TEXT, lease_until REAL NOT NULL DEFAULT 0,
     UNIQUE (run, start0, start1));
 CREATE INDEX IF NOT EXISTS pending ON pairs (labelled, shuffle_key);
 """
@@ -75,6 +85,9 @@ _PENDING_FOR_LABELLER = (
     "WHERE p.labelled = 0 AND (r.labeller IS NULL OR r.labeller = ?)"
 )
 """The unlabelled pairs one labeller may answer (the parameter is the labeller's name)."""
+
+_LEASE_COLUMNS = ("leased_by TEXT", "lease_until REAL NOT NULL DEFAULT 0")
+"""The columns schema version 2 added to ``pairs`` (an upgrade from version 1 adds them)."""
 
 _LABEL_COLUMNS = "pair_id, start0, start1, labelled, label, labeller, labelled_at, swapped"
 """The columns a :class:`StoredLabel` is made from, in its fields' order."""
@@ -208,13 +221,17 @@ class LabelStore:
         directory: The labelling directory.
         create: Create it when missing; with ``False`` a missing directory is an error (the server and
             the exporter use this, so that a typo does not silently start an empty experiment).
+        lease_s: How long a pair shown to one labeller (:meth:`next_pair`) is kept from the others.
 
     Raises:
         FileNotFoundError: ``create=False`` and there is no database in ``directory``.
-        ValueError: The database has another schema version.
+        ValueError: The database has another schema version, or ``lease_s`` is not positive.
     """
 
-    def __init__(self, directory: str | Path, *, create: bool = True) -> None:
+    def __init__(self, directory: str | Path, *, create: bool = True, lease_s: float = LEASE_SECONDS) -> None:
+        if isinstance(lease_s, bool) or not isinstance(lease_s, int | float) or not lease_s > 0:
+            raise ValueError(f"lease_s must be a positive number of seconds, got {lease_s!r}")
+        self.lease_s = float(lease_s)
         self.directory = Path(directory).resolve()
         self.clip_dir = self.directory / "clips"
         """Where the clips are; the server serves nothing outside it."""
@@ -230,6 +247,11 @@ class LabelStore:
                 db.execute(statement)
             db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_VERSION,))
             found = db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()[0]
+            if found == "1":
+                for column in _LEASE_COLUMNS:
+                    db.execute(f"ALTER TABLE pairs ADD COLUMN {column}")
+                db.execute("UPDATE meta SET value = ? WHERE key = 'schema'", (SCHEMA_VERSION,))
+                found = SCHEMA_VERSION
         if found != SCHEMA_VERSION:
             raise ValueError(f"{self.database} has schema version {found}, this code reads {SCHEMA_VERSION}")
 
@@ -402,15 +424,26 @@ class LabelStore:
         return [_stored(row) for row in rows]  # type: ignore[misc]
 
     def next_pair(self, labeller: str) -> PendingPair | None:
-        """The unlabelled pair ``labeller`` should see next, drawn across every run by a random key."""
-        with self._transaction() as db:
+        """The unlabelled pair ``labeller`` should see next, leased to them for :attr:`lease_s` seconds.
+
+        The pair they already hold comes first (a reloaded page shows the same pair, and its lease is
+        renewed); otherwise the first pair by a random key across every run that nobody else holds.
+        ``None`` when every pair they may answer is answered or held by someone else.
+        """
+        now = time.time()
+        with self._transaction(write=True) as db:
             row = db.execute(
                 f"SELECT p.pair_id, p.clip0, p.clip1, p.swapped {_PENDING_FOR_LABELLER} "
-                "ORDER BY p.shuffle_key LIMIT 1",
-                (labeller,),
+                "AND (p.leased_by IS NULL OR p.leased_by = ? OR p.lease_until <= ?) "
+                "ORDER BY (p.leased_by IS ? AND p.lease_until > ?) DESC, p.shuffle_key LIMIT 1",
+                (labeller, labeller, now, labeller, now),
             ).fetchone()
-        if row is None:
-            return None
+            if row is None:
+                return None
+            db.execute(
+                "UPDATE pairs SET leased_by = ?, lease_until = ? WHERE pair_id = ?",
+                (labeller, now + self.lease_s, row[0]),
+            )
         pair_id, clip0, clip1, swapped = row
         return PendingPair(pair_id, clip1, clip0) if swapped else PendingPair(pair_id, clip0, clip1)
 

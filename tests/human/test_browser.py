@@ -204,3 +204,28 @@ def test_a_fast_double_press_answers_only_the_pair_shown_and_a_conflict_moves_on
     assert store.labels([second])[0].labeller == "bob" and store.labels([second])[0].label == 1.0
     assert not store.labels([third])[0].labelled
     page.close()
+
+
+def test_a_pair_another_labeller_holds_is_not_shown_and_the_page_says_why(browser, served):
+    store, server = served
+    token = store.add_labeller("alice")
+    store.add_labeller("bob")
+    store.open_run(RUN, "PbRL/Walker-walk-human-v0")
+    pair_ids = add_session(store, RUN, 1, 2)
+    held_by_bob = store.next_pair("bob").pair_id  # bob's page shows it (his lease: 300 s)
+    page = browser.new_page()
+    page.set_default_timeout(TIMEOUT_S * 1000)
+    page.goto(f"{server.url}/?token={token}")
+
+    shown = shown_pair(page, None)
+    assert shown != held_by_bob and shown in pair_ids
+    page.click("#btn-right")
+    page.wait_for_function(
+        "() => document.getElementById('status').textContent === "
+        "'The waiting pairs are being labelled by others'"
+    )
+    assert page.text_content("#pending") == "1 pair waiting" and page.is_hidden("#pair")
+    assert store.record_label(held_by_bob, "left", "bob")
+    page.wait_for_function("() => document.getElementById('status').textContent === 'Nothing to label yet'")
+    assert [row.labeller for row in store.labels([shown, held_by_bob])] == ["alice", "bob"]
+    page.close()

@@ -478,6 +478,19 @@ def test_two_runs_are_served_interleaved_and_never_named(store, alice):
     assert switches > 1, served_runs
 
 
+def test_labellers_working_at_once_are_shown_different_pairs(store, alice, pair_ids):
+    bob, carol, dave = (store.add_labeller(name) for name in ("bob", "carol", "dave"))
+    with running(store) as server:
+        shown = {token: fetch(server, "/api/next", token).json()["pair"] for token in (alice, bob, carol)}
+        assert sorted(pair["id"] for pair in shown.values()) == sorted(pair_ids)
+        late = fetch(server, "/api/next", dave).json()
+        assert late["pair"] is None and sum(run["pending"] for run in late["waiting"]) == 3
+        assert fetch(server, "/api/next", alice).json()["pair"] == shown[alice]  # reloading alice's page
+        for token, pair in shown.items():
+            assert post_label(server, token, pair["id"], "left").status == 200
+    assert [row.labelled for row in store.labels(pair_ids)] == [True, True, True]
+
+
 def test_a_run_of_alice_is_hidden_from_bob(store, alice):
     bob = store.add_labeller("bob")
     store.open_run("alice-only", "PbRL/Walker-walk-human-v0", labeller="alice")

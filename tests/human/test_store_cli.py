@@ -5,8 +5,10 @@ from __future__ import annotations
 import json
 import os
 import re
+import sqlite3
 import subprocess
 import sys
+import time
 import urllib.request
 
 import numpy as np
@@ -36,6 +38,71 @@ def test_the_first_answer_stands_and_every_answer_survives_a_restart(tmp_path):
     (row,) = reopened.labels([pair.pair_id])
     assert (row.labelled, row.label, row.labeller) == (True, 0.5, "bob")
     assert row.labelled_at is not None and row.labelled_at > 0
+
+
+def test_a_pair_shown_to_one_labeller_is_kept_from_the_others_until_its_lease_runs_out(tmp_path):
+    store = LabelStore(tmp_path, lease_s=2.0)
+    store.open_run("a", "env")
+    first, second = _pair(0, 10), _pair(20, 30)
+    store.add_pairs("a", 1, [first, second])
+    alice = store.next_pair("alice")
+    bob = store.next_pair("bob")
+    assert {alice.pair_id, bob.pair_id} == {first.pair_id, second.pair_id}
+    assert store.next_pair("alice").pair_id == alice.pair_id  # a reloaded page shows the same pair
+    assert store.next_pair("carol") is None  # both pairs are held
+    assert store.record_label(bob.pair_id, "left", "bob")
+    assert store.next_pair("bob") is None  # alice still holds the other one
+    time.sleep(2.1)
+    assert store.next_pair("bob").pair_id == alice.pair_id  # alice left: her lease ran out
+    assert store.record_label(alice.pair_id, "right", "bob")
+    assert not store.record_label(alice.pair_id, "left", "alice")  # a late answer: the first one stands
+    assert store.labels([alice.pair_id])[0].labeller == "bob"
+
+
+def test_a_lease_is_renewed_each_time_its_pair_is_shown_again(tmp_path):
+    store = LabelStore(tmp_path, lease_s=1.0)
+    store.open_run("a", "env")
+    store.add_pairs("a", 1, [_pair(0, 10)])
+    held = store.next_pair("alice").pair_id
+    for _ in range(4):  # 1.6 s in all, past the first lease's end
+        time.sleep(0.4)
+        assert store.next_pair("alice").pair_id == held
+        assert store.next_pair("bob") is None
+
+
+@pytest.mark.parametrize("lease_s", [0, -1.0, float("nan"), "60", True])
+def test_a_lease_that_is_not_a_positive_number_of_seconds_is_refused(tmp_path, lease_s):
+    with pytest.raises(
+        ValueError, match=rf"lease_s must be a positive number of seconds, got {re.escape(repr(lease_s))}"
+    ):
+        LabelStore(tmp_path, lease_s=lease_s)
+    assert not (tmp_path / "labels.sqlite").exists()
+
+
+def test_a_version_1_directory_is_upgraded_in_place_and_keeps_its_pairs_and_answers(tmp_path):
+    store = LabelStore(tmp_path)
+    store.open_run("a", "env")
+    answered, open_pair = _pair(0, 10), _pair(20, 30)
+    store.add_pairs("a", 1, [answered, open_pair])
+    store.record_label(answered.pair_id, "equal", "bob")
+    with sqlite3.connect(store.database) as db:  # what version 1 wrote: no lease columns
+        db.execute("ALTER TABLE pairs DROP COLUMN leased_by")
+        db.execute("ALTER TABLE pairs DROP COLUMN lease_until")
+        db.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
+    upgraded = LabelStore(tmp_path, create=False)
+    assert upgraded.labels([answered.pair_id])[0].label == 0.5
+    assert upgraded.next_pair("alice").pair_id == open_pair.pair_id
+    assert upgraded.next_pair("bob") is None
+    with sqlite3.connect(store.database) as db:
+        assert db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone() == ("2",)
+
+
+def test_a_directory_of_an_unknown_schema_version_is_refused(tmp_path):
+    store = LabelStore(tmp_path)
+    with sqlite3.connect(store.database) as db:
+        db.execute("UPDATE meta SET value = '9' WHERE key = 'schema'")
+    with pytest.raises(ValueError, match="has schema version 9, this code reads 2"):
+        LabelStore(tmp_path)
 
 
 def test_a_pair_shown_swapped_serves_its_clips_in_display_order_and_stores_the_run_order(tmp_path):
