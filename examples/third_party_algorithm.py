@@ -147,7 +147,13 @@ class PrefSAC:
         return self.model.predict(obs, deterministic=deterministic)[0]
 
     def feedback_session(self) -> None:
-        """Query a batch of uniform pairs, refit the reward network, relabel the replay buffer."""
+        """Query a batch of uniform pairs, refit the reward network, relabel the replay buffer.
+
+        Pairs are drawn with replacement, for simplicity: with the default 20,000 recent steps a segment
+        is paired with itself (an uninformative label, charged like any other) about once in 20,000
+        pairs. Kept, so that the committed sweep cells (``benchmarks/results/sweep_walker_cpu``) are
+        reproduced by this code.
+        """
         count = min(self.per_session, self.pbrl.feedback_left)
         starts = self._segment_starts()
         if count == 0 or len(starts) < 2:
