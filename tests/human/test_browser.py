@@ -170,12 +170,17 @@ def test_labels_given_in_the_browser_reach_the_waiting_run(browser, served):
     assert problems == []
 
 
-def test_a_fast_double_press_answers_only_the_pair_shown_and_a_conflict_moves_on(browser, served):
-    store, server = served
+def alice_and_bob_on_one_run(store: LabelStore, pairs: int) -> tuple[str, list[str]]:
+    """Two labellers and one open run with ``pairs`` pairs queued; alice's token and the pair ids."""
     token = store.add_labeller("alice")
     store.add_labeller("bob")
     store.open_run(RUN, "PbRL/Walker-walk-human-v0")
-    pair_ids = add_session(store, RUN, 1, 3)
+    return token, add_session(store, RUN, 1, pairs)
+
+
+def test_a_fast_double_press_answers_only_the_pair_shown_and_a_conflict_moves_on(browser, served):
+    store, server = served
+    token, pair_ids = alice_and_bob_on_one_run(store, 3)
     page = browser.new_page()
     page.set_default_timeout(TIMEOUT_S * 1000)
     posts: list[str] = []
@@ -208,10 +213,7 @@ def test_a_fast_double_press_answers_only_the_pair_shown_and_a_conflict_moves_on
 
 def test_a_pair_another_labeller_holds_is_not_shown_and_the_page_says_why(browser, served):
     store, server = served
-    token = store.add_labeller("alice")
-    store.add_labeller("bob")
-    store.open_run(RUN, "PbRL/Walker-walk-human-v0")
-    pair_ids = add_session(store, RUN, 1, 2)
+    token, pair_ids = alice_and_bob_on_one_run(store, 2)
     held_by_bob = store.next_pair("bob").pair_id  # bob's page shows it (his lease: 300 s)
     page = browser.new_page()
     page.set_default_timeout(TIMEOUT_S * 1000)
