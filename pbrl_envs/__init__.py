@@ -18,7 +18,7 @@ from types import MappingProxyType
 from pbrl_envs import teachers
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, PbRLAlgorithm
 from pbrl_envs.env import PbRLEnv
-from pbrl_envs.evaluation import Evaluator
+from pbrl_envs.evaluation import METRICS, Evaluator, is_success_metric
 from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import Segment
 from pbrl_envs.protocol import Protocol, protocol_for
@@ -32,6 +32,7 @@ __version__ = "0.1.0"
 __all__ = [
     "AlgorithmConfig",
     "ENV_VERSION",
+    "METRICS",
     "PAPER_TASKS",
     "PAPER_TEACHER_GRID",
     "Evaluator",
@@ -48,6 +49,7 @@ __all__ = [
     "TeacherConfig",
     "call_each",
     "env_id",
+    "is_success_metric",
     "make_teacher",
     "protocol_for",
     "query_each",

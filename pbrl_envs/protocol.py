@@ -50,10 +50,14 @@ class Protocol:
     eval_episodes: int
     """Deterministic episodes per evaluation, on a separate env instance."""
     metric: str
-    """What evaluations report: ``"return"`` or ``"success_rate"``."""
+    """What evaluations report: ``"return"``, ``"success_rate"`` (Meta-World: success at any step) or
+    ``"final_success_rate"`` (Fetch: success at the last step); see :data:`pbrl_envs.evaluation.METRICS`."""
     source: str
     """Where these numbers come from."""
 
+
+_SUCCESS_METRICS = {"metaworld": "success_rate", "gymnasium_robotics": "final_success_rate"}
+"""The metric of the suites that report success (each suite's own rule); the others report the return."""
 
 _PAPER_SOURCE = "RIME paper (Tables: feedback amount, PEBBLE, SAC, RIME); official code for steps and eval"
 
@@ -95,7 +99,7 @@ def protocol_for(task: str | TaskSpec, eps_mistake: float = 0.0) -> Protocol:
             seed_steps=1000,
             eval_every=10_000,
             eval_episodes=10,
-            metric="success_rate" if spec.source == "metaworld" else "return",
+            metric=_SUCCESS_METRICS.get(spec.source, "return"),
             source=_PAPER_SOURCE,
         )
     if spec.name == "Hopper-backflip":
@@ -111,7 +115,6 @@ def protocol_for(task: str | TaskSpec, eps_mistake: float = 0.0) -> Protocol:
             metric="return",
             source="RIME paper (human-teacher experiment: 100 labels, 10 a session); official run script",
         )
-    success_metric = spec.source in ("metaworld", "gymnasium_robotics")
     if spec.episode_length < 500:
         total, per_session, every, steps = 1000, 100, 5000, 500_000
     elif spec.source == "metaworld":
@@ -129,6 +132,8 @@ def protocol_for(task: str | TaskSpec, eps_mistake: float = 0.0) -> Protocol:
         seed_steps=1000,
         eval_every=10_000,
         eval_episodes=10,
-        metric="success_rate" if success_metric else "return",
+        metric={"metaworld": "success_rate", "gymnasium_robotics": "final_success_rate"}.get(
+            spec.source, "return"
+        ),
         source="pbrl-envs default for this kind of task (not tuned)",
     )

@@ -24,6 +24,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pbrl_envs import is_success_metric
+
 METRIC_COLUMNS = (
     "step", "phase", "episodes", "steps_per_second", "feedback_used", "labels", "train/episode_return",
     "train/actor_loss", "train/critic_loss", "train/ent_coef", "train/warm_start_loss",
@@ -157,7 +159,7 @@ class RunDir:
         fig, ax = plt.subplots(figsize=(6, 4))
         ax.plot(steps, values, marker="o")
         ax.set_xlabel("env steps")
-        ax.set_ylabel("success rate (%)" if metric == "success_rate" else "episode return (true)")
+        ax.set_ylabel("success rate (%)" if is_success_metric(metric) else "episode return (true)")
         ax.set_title(title)
         ax.grid(alpha=0.3)
         fig.tight_layout()

@@ -132,7 +132,7 @@ def test_other_tasks_get_documented_defaults():
     assert pbrl_envs.protocol_for("Humanoid-walk", 0.3).total_feedback == 1000
     assert pbrl_envs.protocol_for("Door-open", 0.0).total_feedback == 10000
     fetch = pbrl_envs.protocol_for("FetchPushDense")
-    assert (fetch.total_feedback, fetch.feedback_every, fetch.metric) == (1000, 5000, "success_rate")
+    assert (fetch.total_feedback, fetch.feedback_every, fetch.metric) == (1000, 5000, "final_success_rate")
     assert "not tuned" in fetch.source
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -182,3 +184,35 @@ def test_render_shows_the_view_that_clips_of_segments_are_drawn_from(task):
     env.close()
     # The free camera (dm_control's own default) or Meta-World's default view differ by 20-90 levels.
     assert np.abs(frame - clip_frame).mean() < 2.0
+
+
+def _reach_then_leave(leave_at: int):
+    """FetchReach: from the gripper (obs 10:13) to the goal (13:16), and up from step ``leave_at``."""
+    steps = itertools.count()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        direction = obs[13:16] - obs[10:13] if next(steps) % 50 < leave_at else np.array([0.0, 0.0, 1.0])
+        return np.clip(np.r_[10 * direction, 0.0], -1, 1).astype(np.float32)
+
+    return act
+
+
+@pytest.mark.parametrize(
+    ("metric", "leave_at", "expected"),
+    [("final_success_rate", 50, 100.0), ("final_success_rate", 30, 0.0), ("success_rate", 30, 100.0)],
+)
+def test_fetch_counts_success_at_the_last_step_and_meta_world_at_any_step(metric, leave_at, expected):
+    assert pbrl_envs.protocol_for("FetchReachDense").metric == "final_success_rate"
+    assert pbrl_envs.protocol_for("Door-open").metric == "success_rate"
+    env = gym.make(pbrl_envs.env_id("FetchReachDense"), feedback_budget=0)
+    assert env.unwrapped.episode_length == 50
+    evaluator = pbrl_envs.Evaluator(env, metric, seed=0)
+    assert evaluator.evaluate(_reach_then_leave(leave_at), episodes=3) == expected
+
+
+def test_an_unknown_metric_names_the_allowed_ones():
+    env = gym.make(pbrl_envs.env_id("Reacher"), feedback_budget=0)
+    with pytest.raises(
+        ValueError, match="unknown metric 'success'; allowed: return, success_rate, final_success_rate"
+    ):
+        pbrl_envs.Evaluator(env, "success", seed=0)

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from pbrl_envs.benchmark.stats import mean_and_std
+from pbrl_envs.evaluation import is_success_metric
 
 Groups = Mapping[tuple[str, str], Sequence[Mapping[str, Any]]]
 
@@ -58,7 +59,7 @@ def plot_curves(groups: Groups, path: Path) -> None:
         ax.fill_between(steps, mean - std, mean + std, color=colours[algo], alpha=0.15)
         ax.set_title(f"{r0['task']}, {r0['teacher']}", fontsize=9)
         ax.set_xlabel("env steps", fontsize=8)
-        ax.set_ylabel("success rate (%)" if r0["metric"] == "success_rate" else "episode return", fontsize=8)
+        ax.set_ylabel("success rate (%)" if is_success_metric(r0["metric"]) else "episode return", fontsize=8)
         ax.grid(alpha=0.3)
     for ax in axes.flat:
         if not ax.lines:

@@ -34,6 +34,7 @@ from pbrl_envs.benchmark.stats import (
     stratified_bootstrap,
 )
 from pbrl_envs.benchmark.sweep import load_records
+from pbrl_envs.evaluation import is_success_metric
 
 _DIAGNOSTICS = ("trusted_frac", "flipped_frac", "trust_precision", "trust_recall", "flip_accuracy",
                 "rational_agreement", "tau_lower")  # fmt: skip
@@ -163,7 +164,7 @@ def _matrix(groups: Mapping, envs: Sequence[str], algo: str, scale: bool) -> np.
 
 def _normaliser(record: Mapping[str, Any]) -> float | None:
     """What puts the metric in [0, 1]: 100 for success rates, the episode length for DMControl returns."""
-    if record["metric"] == "success_rate":
+    if is_success_metric(record["metric"]):
         return 100.0
     return float(record["episode_length"]) if record.get("suite") == "dm_control" else None
 
