@@ -185,12 +185,25 @@ class RewardTrainer:
 
             def returns(
                 obs: np.ndarray, act: np.ndarray, crop: torch.Tensor | None, rows: np.ndarray = rows
-            ) -> torch.Tensor:
-                x = torch.from_numpy(obs[rows]).to(device), torch.from_numpy(act[rows]).to(device)
-                rewards = self.model.forward_each(*x)  # (E, B, H): each member's own minibatch
-                return (rewards if crop is None else rewards * crop.to(device)).sum(dim=-1)
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+                """Each member's returns of its own minibatch, ``(E, B)``: trained on, and scored.
 
-            logits = returns(obs1, act1, crop[1]) - returns(obs0, act0, crop[0])
+                With SURF the first is over the cropped steps and the second over the queried centre
+                (what the teacher labelled), so that the stopping accuracy is not lowered by the crops.
+                """
+                x = torch.from_numpy(obs[rows]).to(device), torch.from_numpy(act[rows]).to(device)
+                rewards = self.model.forward_each(*x)  # (E, B, H)
+                if crop is None:
+                    summed = rewards.sum(dim=-1)
+                    return summed, summed
+                centre = rewards[..., self.surf.centre].sum(dim=-1)  # type: ignore[union-attr]
+                return (rewards * crop.to(device)).sum(dim=-1), centre
+
+            (trained1, scored1), (trained0, scored0) = (
+                returns(obs1, act1, crop[1]),
+                returns(obs0, act0, crop[0]),
+            )
+            logits = trained1 - trained0
             y = targets[idx].to(device)
             per_sample = losses.preference_loss(self.loss, logits, y, self.tce_order, self.smoothing)
             if drop > 0:
@@ -201,12 +214,12 @@ class RewardTrainer:
             kept[rows[0][keep[0].cpu().numpy()]] = True
             member_loss = (per_sample * keep).sum(dim=1) / keep.sum(dim=1).clamp_min(1)
             if self.surf is not None:
-                unlabelled = self.surf.unlabelled_loss(self.model, idx.shape[1], self.generator)
+                unlabelled = self.surf.unlabelled_loss(self.model, self.batch_size, self.generator)
                 member_loss = member_loss + self.surf.config.loss_weight * unlabelled
             self.optimizer.zero_grad()
             member_loss.sum().backward()
             self.optimizer.step()
-            c, k = losses.hard_accuracy(logits.detach(), y)
+            c, k = losses.hard_accuracy((scored1 - scored0).detach(), y)
             correct, counted = correct + c, counted + k
             total_loss, batches = total_loss + float(member_loss.detach().mean()), batches + 1
         accuracy = correct / counted if counted else 1.0

@@ -140,12 +140,20 @@ class SURF:
         self.confident = float("nan")
         """Fraction of the last unlabelled batch that passed the threshold (a diagnostic)."""
 
+    @property
+    def centre(self) -> slice:
+        """The steps of a stored segment that were queried (what the teacher labelled)."""
+        return slice(self.config.margin, self.pool.length - self.config.margin)
+
     def crop(self, shape: tuple[int, ...], generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         """:func:`crop_masks` for pairs of ``shape`` with this config's lengths."""
         return crop_masks(shape, self.pool.length, *self.crop_lengths, generator)
 
     def unlabelled_loss(self, model: RewardEnsemble, batch: int, generator: torch.Generator) -> torch.Tensor:
         """Each member's pseudo-label loss on its own ``mu * batch`` unlabelled pairs: ``(E,)``.
+
+        ``batch`` is the configured reward batch (128), whatever the labelled minibatch's size, as the
+        official ``train_batch_size * mu``.
 
         The pseudo-labels come from a gradient-free pass over the central windows; only the confident
         pairs then go through the member with gradients (the others' loss is zero, so the value and the
@@ -157,7 +165,7 @@ class SURF:
         shape = (members, self.config.mu * batch)
         pairs = self.pool.sample(shape, generator)
         obs0, act0, obs1, act1 = (torch.from_numpy(a).to(model.device) for a in pairs)
-        centre = slice(self.config.margin, self.pool.length - self.config.margin)
+        centre = self.centre
         with torch.no_grad():
             r0 = model.forward_each(obs0[:, :, centre], act0[:, :, centre]).sum(-1)
             labels, confident = pseudo_labels(

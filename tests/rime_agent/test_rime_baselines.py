@@ -16,8 +16,11 @@ from rime_agent.baselines.rune import bonus_weight
 from rime_agent.baselines.surf import SURF, UnlabelledPairs, crop_masks, pseudo_labels
 from rime_agent.buffer import PbRLReplayBuffer
 from rime_agent.config import SURFConfig
+from rime_agent.denoise import Discriminator
+from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
 from rime_agent.reward_model import RewardEnsemble
+from rime_agent.reward_training import RewardTrainer
 from rime_agent.sac import make_sac
 
 
@@ -116,6 +119,33 @@ def test_the_pseudo_label_loss_counts_only_confident_pairs_and_averages_over_the
     assert 0 < keep.float().mean() < 1
     ce = -(label * torch.log(torch.sigmoid(logits)) + (1 - label) * torch.log(torch.sigmoid(-logits)))
     torch.testing.assert_close(got.detach(), (ce * keep).sum(dim=1) / 32)
+
+
+def test_surf_training_scores_the_queried_centre_and_draws_mu_times_the_reward_batch():
+    surf, model = _surf(threshold=0.9)  # 10-step stored segments, margin 2: the queried centre is 2..8
+    rng = np.random.default_rng(4)
+    obs = rng.normal(size=(2, 20, 10, 2)).astype(np.float32)
+    act = rng.normal(size=(2, 20, 10, 2)).astype(np.float32)
+    with torch.no_grad():  # every label is the model's own preference on the centre
+        centre = [
+            model(torch.from_numpy(o[:, 2:8]), torch.from_numpy(a[:, 2:8])).sum(-1)
+            for o, a in zip(obs, act, strict=True)
+        ]
+    labels = (centre[1] > centre[0]).numpy().astype(np.float32)  # (members, 20)
+    assert (labels == labels[0]).all(axis=0).mean() < 1  # members disagree on some pairs
+    data = PreferenceDataset(10, 2, 2)
+    data.add(obs[0], act[0], obs[1], act[1], labels[0], np.arange(20), np.arange(20), np.arange(20))
+    shapes = []
+    sample = surf.pool.sample
+    surf.pool.sample = lambda shape, generator: shapes.append(shape) or sample(shape, generator)
+    off = Discriminator(use_lower=False, use_upper=False)
+    trainer = RewardTrainer(model, off, torch.Generator().manual_seed(0), learning_rate=0.0, batch_size=16,
+                            max_epochs=1, min_epochs=1, surf=surf)  # fmt: skip
+    stats = trainer.train_session(data)
+    # Each member is scored by its own centre returns against the labels (member 0's preferences).
+    expected = float(np.mean([(labels[e] == labels[0]).mean() for e in range(3)]))
+    assert stats.accuracy == pytest.approx(expected)  # the crops (4 to 8 steps anywhere in 10) would lower it
+    assert shapes == [(3, 32), (3, 32)]  # mu x 16 unlabelled pairs for the full minibatch and the last 4
 
 
 def test_surf_config_and_crop_range_are_checked():
