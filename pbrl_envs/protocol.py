@@ -132,8 +132,6 @@ def protocol_for(task: str | TaskSpec, eps_mistake: float = 0.0) -> Protocol:
         seed_steps=1000,
         eval_every=10_000,
         eval_episodes=10,
-        metric={"metaworld": "success_rate", "gymnasium_robotics": "final_success_rate"}.get(
-            spec.source, "return"
-        ),
+        metric=_SUCCESS_METRICS.get(spec.source, "return"),
         source="pbrl-envs default for this kind of task (not tuned)",
     )

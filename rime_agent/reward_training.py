@@ -199,10 +199,8 @@ class RewardTrainer:
                 centre = rewards[..., self.surf.centre].sum(dim=-1)  # type: ignore[union-attr]
                 return (rewards * crop.to(device)).sum(dim=-1), centre
 
-            (trained1, scored1), (trained0, scored0) = (
-                returns(obs1, act1, crop[1]),
-                returns(obs0, act0, crop[0]),
-            )
+            trained1, scored1 = returns(obs1, act1, crop[1])
+            trained0, scored0 = returns(obs0, act0, crop[0])
             logits = trained1 - trained0
             y = targets[idx].to(device)
             per_sample = losses.preference_loss(self.loss, logits, y, self.tce_order, self.smoothing)

@@ -62,7 +62,10 @@ NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.@+-]{0,63}")
 PAIR_ID_PATTERN = re.compile(r"[0-9a-f]{32}")
 """Every pair id is 32 lowercase hex digits."""
 
-_SCHEMA = """
+_LEASE_COLUMNS = ("leased_by TEXT", "lease_until REAL NOT NULL DEFAULT 0")
+"""The columns schema version 2 added to ``pairs`` (an upgrade from version 1 adds them)."""
+
+_SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS labellers (
     name TEXT PRIMARY KEY, token_sha256 TEXT UNIQUE NOT NULL, created REAL NOT NULL);
@@ -75,7 +78,7 @@ CREATE TABLE IF NOT EXISTS pairs (
     clip0 TEXT NOT NULL, clip1 TEXT NOT NULL, shuffle_key TEXT NOT NULL, created REAL NOT NULL,
     segment0 BLOB NOT NULL, segment1 BLOB NOT NULL, swapped INTEGER NOT NULL,
     labelled INTEGER NOT NULL DEFAULT 0, label REAL, labeller TEXT, labelled_at REAL,
-    leased_by TEXT, lease_until REAL NOT NULL DEFAULT 0,
+    {", ".join(_LEASE_COLUMNS)},
     UNIQUE (run, start0, start1));
 CREATE INDEX IF NOT EXISTS pending ON pairs (labelled, shuffle_key);
 """
@@ -85,9 +88,6 @@ _PENDING_FOR_LABELLER = (
     "WHERE p.labelled = 0 AND (r.labeller IS NULL OR r.labeller = ?)"
 )
 """The unlabelled pairs one labeller may answer (the parameter is the labeller's name)."""
-
-_LEASE_COLUMNS = ("leased_by TEXT", "lease_until REAL NOT NULL DEFAULT 0")
-"""The columns schema version 2 added to ``pairs`` (an upgrade from version 1 adds them)."""
 
 _LABEL_COLUMNS = "pair_id, start0, start1, labelled, label, labeller, labelled_at, swapped"
 """The columns a :class:`StoredLabel` is made from, in its fields' order."""
