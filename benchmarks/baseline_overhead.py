@@ -37,7 +37,7 @@ def timed_run(env_id: str, preset: str, algo: str, steps: int, seed: int, thread
     parts = time_parts(agent.timers.state_dict())
     parts["loop_and_other"] = seconds - sum(parts.values())
     return {"seconds": seconds, "parts_seconds": parts, "sessions": agent.sessions,
-            "labels": agent.pbrl.feedback_used}  # fmt: skip
+            "labels": agent.pbrl.feedback_used, "reward_epochs": agent.trainer.epochs}  # fmt: skip
 
 
 def main() -> None:

@@ -192,12 +192,10 @@ class RewardTrainer:
                 (what the teacher labelled), so that the stopping accuracy is not lowered by the crops.
                 """
                 x = torch.from_numpy(obs[rows]).to(device), torch.from_numpy(act[rows]).to(device)
-                rewards = self.model.forward_each(*x)  # (E, B, H)
                 if crop is None:
-                    summed = rewards.sum(dim=-1)
+                    summed = self.model.forward_each(*x).sum(dim=-1)  # (E, B)
                     return summed, summed
-                centre = rewards[..., self.surf.centre].sum(dim=-1)  # type: ignore[union-attr]
-                return (rewards * crop.to(device)).sum(dim=-1), centre
+                return self.surf.returns(self.model, *x, crop.to(device), True)  # type: ignore
 
             trained1, scored1 = returns(obs1, act1, crop[1])
             trained0, scored0 = returns(obs0, act0, crop[0])

@@ -149,6 +149,46 @@ class SURF:
         """:func:`crop_masks` for pairs of ``shape`` with this config's lengths."""
         return crop_masks(shape, self.pool.length, *self.crop_lengths, generator)
 
+    def returns(
+        self, model: RewardEnsemble, obs: torch.Tensor, act: torch.Tensor, crop: torch.Tensor, centre: bool
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Each member's returns of its own segments over the kept steps, and over the queried centre.
+
+        Only the kept steps go through the members with gradients (a pair with no kept step costs
+        nothing); with ``centre`` the centre's other steps are evaluated without, so the second return
+        (detached) scores the first's pairs at little extra cost.
+
+        Args:
+            model: The reward ensemble.
+            obs: ``(E, B, length, obs_dim)``: member ``e`` evaluates ``obs[e]``.
+            act: ``(E, B, length, act_dim)``.
+            crop: ``(E, B, length)`` 0/1 masks of the kept steps (:meth:`crop`).
+            centre: Whether to return the centre's returns too.
+
+        Returns:
+            ``(E, B)`` returns over the kept steps (with gradients) and ``(E, B)`` over the centre (without;
+            ``None`` unless ``centre``).
+        """
+        members, batch, length = crop.shape
+        in_centre = torch.zeros(length, dtype=torch.bool, device=crop.device)
+        in_centre[self.centre] = True
+        cropped, central = [], []
+        for e in range(members):
+            kept = crop[e].bool()
+            pair, step = kept.nonzero(as_tuple=True)
+            rewards = model.member_rewards(e, obs[e, pair, step], act[e, pair, step])
+            zeros = torch.zeros(batch, device=rewards.device)
+            cropped.append(zeros.index_add(0, pair, rewards))
+            if not centre:
+                continue
+            with torch.no_grad():
+                shared = in_centre[step]
+                summed = zeros.index_add(0, pair[shared], rewards[shared])
+                rest_pair, rest_step = (in_centre & ~kept).nonzero(as_tuple=True)
+                rest = model.member_rewards(e, obs[e, rest_pair, rest_step], act[e, rest_pair, rest_step])
+                central.append(summed.index_add(0, rest_pair, rest))
+        return torch.stack(cropped), (torch.stack(central) if centre else None)
+
     def unlabelled_loss(self, model: RewardEnsemble, batch: int, generator: torch.Generator) -> torch.Tensor:
         """Each member's pseudo-label loss on its own ``mu * batch`` unlabelled pairs: ``(E,)``.
 
@@ -156,8 +196,9 @@ class SURF:
         official ``train_batch_size * mu``.
 
         The pseudo-labels come from a gradient-free pass over the central windows; only the confident
-        pairs then go through the member with gradients (the others' loss is zero, so the value and the
-        gradient are those of the masked mean over the whole batch, at a fraction of the cost).
+        pairs' kept steps then go through the members with gradients (the others' loss is zero, so the
+        value and the gradient are those of the masked mean over the whole batch, at a fraction of the cost:
+        on Walker a few per cent of the pairs pass 0.99).
         """
         members = model.ensemble_size
         if len(self.pool) == 0:
@@ -166,21 +207,10 @@ class SURF:
         pairs = self.pool.sample(shape, generator)
         obs0, act0, obs1, act1 = (torch.from_numpy(a).to(model.device) for a in pairs)
         centre = self.centre
-        with torch.no_grad():
-            r0 = model.forward_each(obs0[:, :, centre], act0[:, :, centre]).sum(-1)
-            labels, confident = pseudo_labels(
-                model.forward_each(obs1[:, :, centre], act1[:, :, centre]).sum(-1) - r0, self.threshold
-            )
-        m0, m1 = (m.to(model.device) for m in self.crop(shape, generator))
+        r0 = model.predict_each(obs0[:, :, centre], act0[:, :, centre]).sum(-1)
+        r1 = model.predict_each(obs1[:, :, centre], act1[:, :, centre]).sum(-1)
+        labels, confident = pseudo_labels(r1 - r0, self.threshold)
+        m0, m1 = (m.to(model.device) * confident[..., None] for m in self.crop(shape, generator))
         self.confident = float(confident.float().mean())
-        losses = []
-        for e in range(members):
-            keep = confident[e]
-            if not bool(keep.any()):
-                losses.append(torch.zeros((), device=model.device))
-                continue
-            logits = (model.member_rewards(e, obs1[e, keep], act1[e, keep]) * m1[e, keep]).sum(-1) - (
-                model.member_rewards(e, obs0[e, keep], act0[e, keep]) * m0[e, keep]
-            ).sum(-1)
-            losses.append(cross_entropy(logits, labels[e, keep]).sum() / shape[1])
-        return torch.stack(losses)
+        logits = self.returns(model, obs1, act1, m1, False)[0] - self.returns(model, obs0, act0, m0, False)[0]
+        return (cross_entropy(logits, labels) * confident).sum(dim=1) / shape[1]

@@ -121,6 +121,27 @@ def test_the_pseudo_label_loss_counts_only_confident_pairs_and_averages_over_the
     torch.testing.assert_close(got.detach(), (ce * keep).sum(dim=1) / 32)
 
 
+def test_surf_returns_sum_the_kept_steps_with_gradients_and_the_centre_without():
+    surf, model = _surf(threshold=0.9)  # 10-step stored segments, margin 2: the queried centre is 2..8
+    g = torch.Generator().manual_seed(5)
+    obs, act = torch.randn(3, 6, 10, 2, generator=g), torch.randn(3, 6, 10, 2, generator=g)
+    crop = surf.crop((3, 6), g)[0]
+    crop[1, 0] = 0.0  # a pair with no kept step returns 0 and costs nothing
+    cropped, centre = surf.returns(model, obs, act, crop, centre=True)
+    rewards = model.forward_each(obs, act)
+    torch.testing.assert_close(cropped, (rewards * crop).sum(-1))
+    assert cropped[1, 0] == 0.0
+    assert centre is not None and not centre.requires_grad
+    torch.testing.assert_close(centre, rewards[..., 2:8].sum(-1).detach())
+    assert surf.returns(model, obs, act, crop, centre=False)[1] is None
+    # the gradient is the masked sum's: steps outside the crop contribute nothing
+    weights = torch.randn(3, 6, generator=g)
+    ours = torch.autograd.grad((cropped * weights).sum(), list(model.parameters()))
+    masked = torch.autograd.grad(((rewards * crop).sum(-1) * weights).sum(), list(model.parameters()))
+    for a, b in zip(ours, masked, strict=True):
+        torch.testing.assert_close(a, b)
+
+
 def test_surf_training_scores_the_queried_centre_and_draws_mu_times_the_reward_batch():
     surf, model = _surf(threshold=0.9)  # 10-step stored segments, margin 2: the queried centre is 2..8
     rng = np.random.default_rng(4)

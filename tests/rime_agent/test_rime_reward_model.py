@@ -41,6 +41,17 @@ def test_ensemble_shapes_and_member_specific_inputs():
     assert (out.abs() < 1).all()  # tanh output
 
 
+def test_predict_each_is_forward_each_without_gradients_in_any_chunk_size():
+    model = RewardEnsemble(4, 2, ensemble_size=3, hidden_dim=16, generator=torch.Generator().manual_seed(0))
+    g = torch.Generator().manual_seed(1)
+    obs, act = torch.randn(3, 5, 10, 4, generator=g), torch.randn(3, 5, 10, 2, generator=g)
+    expected = model.forward_each(obs, act)
+    for chunk in (7, 50, 4096):  # a chunk that splits segments, one per member's rows, one above them
+        got = model.predict_each(obs, act, chunk=chunk)
+        assert got.shape == (3, 5, 10) and not got.requires_grad
+        torch.testing.assert_close(got, expected.detach())
+
+
 def test_initialisation_comes_from_the_generator():
     a = RewardEnsemble(4, 2, generator=torch.Generator().manual_seed(3))
     torch.manual_seed(0)
