@@ -198,7 +198,7 @@ class SURF:
         The pseudo-labels come from a gradient-free pass over the central windows; only the confident
         pairs' kept steps then go through the members with gradients (the others' loss is zero, so the
         value and the gradient are those of the masked mean over the whole batch, at a fraction of the cost:
-        on Walker a few per cent of the pairs pass 0.99).
+        on Walker 15-50% of the pairs pass 0.99).
         """
         members = model.ensemble_size
         if len(self.pool) == 0:
