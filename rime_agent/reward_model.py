@@ -104,10 +104,9 @@ class RewardEnsemble(nn.Module):
         """
         out = torch.empty(obs.shape[:-1], device=obs.device)
         for e in range(self.ensemble_size):
-            x = torch.cat([obs[e], act[e]], dim=-1).reshape(-1, obs.shape[-1] + act.shape[-1])
-            flat = out[e].view(-1)
-            for i in range(0, len(x), chunk):
-                flat[i : i + chunk] = self.members[e](x[i : i + chunk]).squeeze(-1)
+            o, a, flat = obs[e].reshape(-1, obs.shape[-1]), act[e].reshape(-1, act.shape[-1]), out[e].view(-1)
+            for i in range(0, len(o), chunk):
+                flat[i : i + chunk] = self.member_rewards(e, o[i : i + chunk], a[i : i + chunk])
         return out
 
     def segment_returns(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:

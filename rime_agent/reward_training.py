@@ -195,7 +195,7 @@ class RewardTrainer:
                 if crop is None:
                     summed = self.model.forward_each(*x).sum(dim=-1)  # (E, B)
                     return summed, summed
-                return self.surf.returns(self.model, *x, crop.to(device), True)  # type: ignore
+                return self.surf.returns(self.model, *x, crop.to(device), centre=True)  # type: ignore
 
             trained1, scored1 = returns(obs1, act1, crop[1])
             trained0, scored0 = returns(obs0, act0, crop[0])

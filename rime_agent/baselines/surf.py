@@ -198,7 +198,7 @@ class SURF:
         The pseudo-labels come from a gradient-free pass over the central windows; only the confident
         pairs' kept steps then go through the members with gradients (the others' loss is zero, so the
         value and the gradient are those of the masked mean over the whole batch, at a fraction of the cost:
-        on Walker 15-50% of the pairs pass 0.99).
+        on Walker 15-55% of the pairs pass 0.99).
         """
         members = model.ensemble_size
         if len(self.pool) == 0:
@@ -212,5 +212,6 @@ class SURF:
         labels, confident = pseudo_labels(r1 - r0, self.threshold)
         m0, m1 = (m.to(model.device) * confident[..., None] for m in self.crop(shape, generator))
         self.confident = float(confident.float().mean())
-        logits = self.returns(model, obs1, act1, m1, False)[0] - self.returns(model, obs0, act0, m0, False)[0]
-        return (cross_entropy(logits, labels) * confident).sum(dim=1) / shape[1]
+        cropped1, _ = self.returns(model, obs1, act1, m1, centre=False)
+        cropped0, _ = self.returns(model, obs0, act0, m0, centre=False)
+        return (cross_entropy(cropped1 - cropped0, labels) * confident).sum(dim=1) / shape[1]
