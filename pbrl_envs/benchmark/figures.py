@@ -64,10 +64,7 @@ def plot_curves(groups: Groups, path: Path) -> None:
     for ax in axes.flat:
         if not ax.lines:
             ax.set_visible(False)
-    handles, labels = _legend(axes)
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
-    fig.savefig(path, dpi=110)
+    save_with_legend_below(fig, axes, path)
     plt.close(fig)
 
 
@@ -102,10 +99,7 @@ def plot_final_vs_error_rate(groups: Groups, path: Path) -> None:
             axes[0, t].set_xlabel("mistake rate eps", fontsize=8)
             axes[0, t].grid(alpha=0.3)
     axes[0, 0].set_ylabel("final performance", fontsize=8)
-    handles, labels = _legend(axes)
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
-    fig.savefig(path, dpi=110)
+    save_with_legend_below(fig, axes, path)
     plt.close(fig)
 
 
@@ -116,6 +110,21 @@ def _on_mistake_axis(teacher: str) -> bool:
 
 def _eps(first: Mapping[str, Mapping[str, Any]], teacher: str) -> float:
     return next(r["eps_mistake"] for r in first.values() if r["teacher"] == teacher)
+
+
+def save_with_legend_below(fig: Any, axes: np.ndarray, path: Path) -> None:
+    """Write ``fig`` to ``path`` with one legend of every axis' lines under all the axes.
+
+    The legend hangs below the figure's bottom edge and ``bbox_inches="tight"`` grows the canvas to
+    hold it, so however many rows the labels take it never covers an axis, its ticks or its label.
+    """
+    fig.tight_layout()
+    handles, labels = _legend(axes)
+    fig.legend(
+        handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(labels), 5),
+        fontsize=8, frameon=False,
+    )  # fmt: skip
+    fig.savefig(path, dpi=110, bbox_inches="tight")
 
 
 def _legend(axes: np.ndarray) -> tuple[list, list[str]]:

@@ -173,3 +173,25 @@ def test_a_sweep_file_runs_like_the_options(tmp_path, capsys):
     assert [p["step"] for p in record["curve"]] == [0, 110, 220, 330]
     assert cli.main(["status", str(tmp_path / "out")]) == 0
     assert "1 finished" in capsys.readouterr().out
+
+
+def test_the_legend_of_a_figure_covers_no_axis_whatever_rows_it_takes(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pbrl_envs.benchmark.figures import save_with_legend_below
+
+    fig, axes = plt.subplots(1, 2, figsize=(7.2, 2.8), squeeze=False)
+    for ax in axes.flat:
+        for i in range(7):  # 7 labels at 5 a row: two rows of legend
+            ax.plot([0, 1], [i, i + 1], label=f"algorithm {i}")
+        ax.set_xlabel("env steps")
+    save_with_legend_below(fig, axes, tmp_path / "f.png")
+    renderer = fig.canvas.get_renderer()
+    legend = fig.legends[0].get_window_extent(renderer)
+    assert legend.height > 0
+    for ax in axes.flat:
+        assert not legend.overlaps(ax.get_tightbbox(renderer)), "the legend covers an axis or its labels"
+    plt.close(fig)
