@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 import pbrl_envs
+from pbrl_envs.benchmark.figures import save_with_legend_below
 from rime_agent import RIMEConfig
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
@@ -282,10 +283,7 @@ def plot(rows: list[dict], tasks: Sequence[str], epss: Sequence[float], path: Pa
         ax.set_xlabel("mistake rate eps", fontsize=8)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("held-out agreement", fontsize=8)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
-    fig.savefig(path, dpi=110)
+    save_with_legend_below(fig, axes, path, max_columns=len(METHODS))
     plt.close(fig)
 
 

@@ -112,8 +112,8 @@ def _eps(first: Mapping[str, Mapping[str, Any]], teacher: str) -> float:
     return next(r["eps_mistake"] for r in first.values() if r["teacher"] == teacher)
 
 
-def save_with_legend_below(fig: Any, axes: np.ndarray, path: Path) -> None:
-    """Write ``fig`` to ``path`` with one legend of every axis' lines under all the axes.
+def save_with_legend_below(fig: Any, axes: np.ndarray, path: Path, max_columns: int = 5) -> None:
+    """Write ``fig`` to ``path`` with one legend of every axis' lines, ``max_columns`` a row, under the axes.
 
     The legend hangs below the figure's bottom edge and ``bbox_inches="tight"`` grows the canvas to
     hold it, so however many rows the labels take it never covers an axis, its ticks or its label.
@@ -121,7 +121,7 @@ def save_with_legend_below(fig: Any, axes: np.ndarray, path: Path) -> None:
     fig.tight_layout()
     handles, labels = _legend(axes)
     fig.legend(
-        handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(labels), 5),
+        handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(labels), max_columns),
         fontsize=8, frameon=False,
     )  # fmt: skip
     fig.savefig(path, dpi=110, bbox_inches="tight")
