@@ -117,6 +117,19 @@ def save_with_legend_below(fig: Any, axes: np.ndarray, path: Path, max_columns: 
 
     The legend hangs below the figure's bottom edge and ``bbox_inches="tight"`` grows the canvas to
     hold it, so however many rows the labels take it never covers an axis, its ticks or its label.
+
+    >>> import tempfile
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import matplotlib.pyplot as plt
+    >>> fig, axes = plt.subplots(1, 2, squeeze=False)
+    >>> for ax in axes.flat:
+    ...     _ = ax.plot([0, 1], [0, 1], label="rime")
+    >>> path = Path(tempfile.mkdtemp()) / "figure.png"
+    >>> save_with_legend_below(fig, axes, path)
+    >>> path.stat().st_size > 0, len(fig.legends[0].get_texts())
+    (True, 1)
+    >>> plt.close(fig)
     """
     fig.tight_layout()
     handles, labels = _legend(axes)

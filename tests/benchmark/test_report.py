@@ -176,13 +176,9 @@ def test_a_sweep_file_runs_like_the_options(tmp_path, capsys):
 
 
 def test_the_legend_of_a_figure_covers_no_axis_whatever_rows_it_takes(tmp_path):
-    import matplotlib
+    from pbrl_envs.benchmark.figures import _pyplot, save_with_legend_below
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from pbrl_envs.benchmark.figures import save_with_legend_below
-
+    plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(7.2, 2.8), squeeze=False)
     for ax in axes.flat:
         for i in range(7):  # 7 labels at 5 a row: two rows of legend
@@ -195,3 +191,12 @@ def test_the_legend_of_a_figure_covers_no_axis_whatever_rows_it_takes(tmp_path):
     for ax in axes.flat:
         assert not legend.overlaps(ax.get_tightbbox(renderer)), "the legend covers an axis or its labels"
     plt.close(fig)
+
+
+def test_the_figures_docstring_examples_run():
+    import doctest
+
+    from pbrl_envs.benchmark import figures
+
+    result = doctest.testmod(figures)
+    assert result.attempted > 0 and result.failed == 0
