@@ -87,9 +87,13 @@ def test_budget_is_charged_per_pair_skipped_ones_included(reacher):
 
     env = gym.make(f"PbRL/{FAST_TASK}-oracle-v0", teacher="skip1", feedback_budget=5, reveal_reward=True)
     env.reset(seed=0)
+    env.action_space.seed(0)  # unseeded, about 1 draw in 50 made the two worst segments 0 and 25 (below)
     rewards = [env.step(env.action_space.sample())[1] for _ in range(50)]
     segment_returns = np.convolve(rewards, np.ones(25), mode="valid")  # return of the segment at each start
-    worst = np.argsort(segment_returns)[:2]  # both below the episode's mean segment return: skipped
+    worst = np.argsort(segment_returns)[:2]
+    # skip1 skips a pair when both returns are below 1 x H x the held steps' mean reward. Segments 0 and 25
+    # together are all 50 held steps, so they can never both be below it.
+    assert (segment_returns[worst] < 25 * np.mean(rewards)).all()
     skipped = env.unwrapped.query(worst[:1], worst[1:])
     assert np.isnan(skipped.labels).all() and env.unwrapped.feedback_log().skipped.all()
     assert env.unwrapped.feedback_left == 4
