@@ -13,13 +13,40 @@ paper), every 20,000 steps after 19,000 steps of pre-training (the official run 
 For every other task these are documented defaults, not tuned values: dm_control and Gymnasium MuJoCo tasks
 of 1000-step episodes follow Walker, Meta-World tasks follow Button-press, and short-episode tasks (Fetch,
 Reacher, Pusher) ask 1,000 labels, 100 every 5,000 steps, over 500k steps.
+
+Scaling to a shorter run (:meth:`Protocol.scaled`, what ``pbrl-bench`` gives every algorithm of a cell, and
+what rime_agent's ``cpu`` and ``demo`` presets use). One rule, applied in this order:
+
+1. Pre-training (``seed_steps + unsupervised_steps``) ends by a third of the run: if it is longer, both
+   parts shrink in proportion (rounded down). Runs of the protocol's length are never affected.
+2. The sessions: ``sessions = ceil(total_feedback / feedback_per_session)``, the first right after
+   pre-training, then one every ``feedback_every = max(100, min(protocol's every, spread))`` steps, where
+   ``spread = (total_steps - pre-training) // (sessions + 1)``, rounded down to a multiple of 100: the
+   whole budget is asked, and the last session still leaves an interval of training after it.
+3. Where even 100-step intervals cannot fit every session (a run of a few thousand steps), the budget
+   shrinks to the whole sessions that fit: ``total_feedback = min(total, fit * per_session)`` with
+   ``fit = (total_steps - pre-training) // feedback_every``.
+
+Labels per session and evaluation are never changed. Scaling a scaled protocol to the same length changes
+nothing. Walker-walk at mistake 0.3 scaled to 120k steps keeps its 1,000 labels, 100 a session, every
+10,000 steps after 10,000 steps of pre-training. The rule is :func:`_scaled_pretraining` and
+:func:`_scaled_sessions`; a change of the rule (e.g. for Meta-World's 200 sessions) belongs there.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import numbers
+from dataclasses import dataclass, replace
 
 from pbrl_envs.suites.spec import TaskSpec
+
+MIN_SESSION_INTERVAL = 100
+"""The shortest interval between feedback sessions that :meth:`Protocol.scaled` makes, in env steps (also
+the multiple intervals are rounded down to)."""
+
+PRETRAINING_SHARE = 3
+"""Scaled pre-training ends by ``total_steps // PRETRAINING_SHARE``."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +81,83 @@ class Protocol:
     ``"final_success_rate"`` (Fetch: success at the last step); see :data:`pbrl_envs.evaluation.METRICS`."""
     source: str
     """Where these numbers come from."""
+
+    @property
+    def pretraining_steps(self) -> int:
+        """``seed_steps + unsupervised_steps``: the env step of the first feedback session."""
+        return self.seed_steps + self.unsupervised_steps
+
+    @property
+    def sessions(self) -> int:
+        """Feedback sessions that ask the whole budget: ``ceil(total_feedback / feedback_per_session)``."""
+        return math.ceil(self.total_feedback / self.feedback_per_session) if self.total_feedback else 0
+
+    @property
+    def session_steps(self) -> tuple[int, ...]:
+        """The env step of each feedback session: after pre-training, then every ``feedback_every``.
+
+        Example:
+            >>> from pbrl_envs import protocol_for
+            >>> protocol_for("Walker-walk", 0.3).scaled(120_000).session_steps[:3]
+            (10000, 20000, 30000)
+        """
+        return tuple(self.pretraining_steps + k * self.feedback_every for k in range(self.sessions))
+
+    def scaled(self, total_steps: int) -> Protocol:
+        """This protocol for a run of ``total_steps`` env steps, by the rule of :mod:`pbrl_envs.protocol`.
+
+        Args:
+            total_steps: The run's length.
+
+        Raises:
+            ValueError: If ``total_steps`` is not a positive int.
+
+        Example:
+            >>> from pbrl_envs import protocol_for
+            >>> walker = protocol_for("Walker-walk", 0.3).scaled(120_000)
+            >>> walker.total_feedback, walker.feedback_per_session, walker.feedback_every
+            (1000, 100, 10000)
+            >>> reacher = protocol_for("Reacher", 0.3).scaled(1200)  # pre-training and budget shrink
+            >>> reacher.seed_steps, reacher.unsupervised_steps, reacher.total_feedback, reacher.feedback_every
+            (40, 360, 800, 100)
+            >>> reacher.scaled(1200) == reacher
+            True
+        """
+        if isinstance(total_steps, bool) or not isinstance(total_steps, numbers.Integral) or total_steps < 1:
+            raise ValueError(f"total_steps must be a positive int, got {total_steps!r}")
+        total_steps = int(total_steps)
+        seed, unsupervised = _scaled_pretraining(
+            self.seed_steps, self.unsupervised_steps, total_steps // PRETRAINING_SHARE
+        )
+        span = total_steps - seed - unsupervised
+        per_session, every = self.feedback_per_session, self.feedback_every
+        total, every = _scaled_sessions(self.total_feedback, per_session, every, span)
+        values = {"total_steps": total_steps, "seed_steps": seed, "unsupervised_steps": unsupervised,
+                  "total_feedback": total, "feedback_every": every}  # fmt: skip
+        if all(getattr(self, name) == value for name, value in values.items()):
+            return self
+        original = self.source.split("; scaled to ")[0]
+        source = f"{original}; scaled to {total_steps:,} env steps (Protocol.scaled)"
+        return replace(self, **values, source=source)
+
+
+def _scaled_pretraining(seed_steps: int, unsupervised_steps: int, limit: int) -> tuple[int, int]:
+    """Seed and unsupervised steps, shrunk in proportion if together they exceed ``limit`` (rule 1)."""
+    pretraining = seed_steps + unsupervised_steps
+    if pretraining <= limit:
+        return seed_steps, unsupervised_steps
+    return seed_steps * limit // pretraining, unsupervised_steps * limit // pretraining
+
+
+def _scaled_sessions(total: int, per_session: int, every: int, span: int) -> tuple[int, int]:
+    """``(total_feedback, feedback_every)`` for ``span`` steps after pre-training (rules 2 and 3)."""
+    sessions = math.ceil(total / per_session) if total else 0
+    if sessions == 0:
+        return total, every
+    spread = span // (sessions + 1) // MIN_SESSION_INTERVAL * MIN_SESSION_INTERVAL
+    every = max(MIN_SESSION_INTERVAL, min(every, spread))
+    fit = max(0, span) // every
+    return min(total, fit * per_session), every
 
 
 _SUCCESS_METRICS = {"metaworld": "success_rate", "gymnasium_robotics": "final_success_rate"}
