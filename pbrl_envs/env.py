@@ -16,7 +16,7 @@ import numpy as np
 from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import History, Segment
 from pbrl_envs.protocol import Protocol, protocol_for
-from pbrl_envs.registration import env_id
+from pbrl_envs.registration import ENTRY_POINT, env_id
 from pbrl_envs.state import StateFile
 from pbrl_envs.suites import TASKS, TaskSpec
 from pbrl_envs.suites.simulator import Simulator, make_simulator
@@ -40,9 +40,10 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Made by ``gym.make("PbRL/{Task}-{teacher}-v0", **overrides)``; ``env.unwrapped`` is this class.
     ``step`` returns reward ``0.0`` (unless ``reveal_reward=True``), ``info["step_id"]`` names each
-    transition, and ``info["true_episode"] = {"r": true return, "l": length}`` closes each episode (for
-    logging and evaluation only; not ``"episode"``, which Gymnasium's ``RecordEpisodeStatistics`` and SB3's
-    ``Monitor`` write themselves). Segments of ``segment_length`` steps inside one episode, named by their
+    transition, ``info["episode_id"]`` counts the run's episodes from 0 (a segment lies inside one), and
+    ``info["true_episode"] = {"r": true return, "l": length}`` closes each episode (for logging and
+    evaluation only; not ``"episode"``, which Gymnasium's ``RecordEpisodeStatistics`` and SB3's ``Monitor``
+    write themselves). Segments of ``segment_length`` steps inside one episode, named by their
     first step id, are compared by :meth:`query`, which charges the feedback budget.
 
     Runs and seeds: ``reset(seed=s)`` starts a *new run*: step ids restart at 0, the history and the
@@ -107,11 +108,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         is_human = teacher == HUMAN_TEACHER
         if human is not None and not is_human:
             raise ValueError(f"human= settings need teacher='human', not teacher={teacher!r}")
-        self.teacher_config = (
-            TeacherConfig()
-            if is_human
-            else (teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher))
-        )
+        self.teacher_config = _teacher_config(teacher)
         """The scripted teacher's config (the oracle, which gives the rational labels, for ``human``)."""
         self.episode_length = _positive_int(
             self.task.episode_length if episode_length is None else episode_length, "episode_length"
@@ -183,6 +180,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode_length = 0
         self._recent = deque(maxlen=RECENT_EPISODES)
         self._feedback_used = 0
+        self._feedback_refused = 0
         self._log_chunks: list[FeedbackLog] = []
         self._log_cache: FeedbackLog | None = FeedbackLog.empty()
         self._answered: dict[tuple[int, int], int] = {}
@@ -228,7 +226,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode_return += reward
         self._episode_length += 1
         truncated = not terminated and self._episode_length >= self.episode_length
-        info: dict[str, Any] = {"step_id": step_id}
+        info: dict[str, Any] = {"step_id": step_id, "episode_id": self._episode}
         if self._sim.reports_success:
             info["is_success"] = success
         if terminated or truncated:
@@ -274,6 +272,11 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._feedback_used
 
     @property
+    def feedback_refused(self) -> int:
+        """Pairs :meth:`query` refused in this run because they exceeded the budget (never charged)."""
+        return self._feedback_refused
+
+    @property
     def num_steps(self) -> int:
         """Transitions taken in this run; the next step id."""
         return self._history.num_steps
@@ -296,7 +299,11 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
                 crossing an episode boundary; or a query before any step.
             FeedbackBudgetExceeded: More pairs than :attr:`feedback_left`.
         """
-        s0, s1 = self._checked_pairs(starts0, starts1)
+        try:
+            s0, s1 = self._checked_pairs(starts0, starts1)
+        except FeedbackBudgetExceeded as error:
+            self._feedback_refused += error.requested
+            raise
         length = self.segment_length
         rewards = self._history.rewards
         answer = self._teacher.label(
@@ -401,6 +408,47 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         """The observations, actions and step ids of the segment starting at ``start``."""
         return self._history.segment(self._held_start(start), self.segment_length)
 
+    def segments(self, starts: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The observations and actions of many segments at once, as arrays.
+
+        Args:
+            starts: ``(N,)`` step ids, each the first of a held segment of one episode (as :meth:`query`
+                checks them; all are checked before any is read).
+
+        Returns:
+            float32 observations ``(N, H, obs_dim)`` (each the one its action was taken in) and float32
+            actions ``(N, H, act_dim)``, copies.
+
+        Example:
+            >>> import gymnasium as gym, pbrl_envs
+            >>> env = gym.make("PbRL/Reacher-oracle-v0")
+            >>> _ = env.reset(seed=0)
+            >>> for _ in range(100):  # two 50-step episodes
+            ...     *_, terminated, truncated, info = env.step(env.action_space.sample())
+            ...     if terminated or truncated:
+            ...         _ = env.reset()
+            >>> starts = env.unwrapped.segment_starts()  # H = 25: steps 0..25 and 50..75 start a segment
+            >>> len(starts), starts[[0, 25, 26, -1]].tolist(), info["episode_id"]
+            (52, [0, 25, 50, 75], 1)
+            >>> observations, actions = env.unwrapped.segments(starts[[0, -1]])
+            >>> observations.shape, actions.shape
+            ((2, 25, 10), (2, 25, 2))
+        """
+        array = _starts(starts, "starts")
+        if array.size and self._history.num_steps == 0:
+            raise ValueError("no step has been taken in this run yet: there are no segments")
+        self._history.check_starts(array, self.segment_length, "starts")
+        slots = self._history.slots(array, self.segment_length)
+        return self._history.observations[slots], self._history.actions[slots]
+
+    def segment_starts(self) -> np.ndarray:
+        """int64 ``(M,)``, ascending: every step id that :meth:`query` accepts as a start right now.
+
+        Those whose ``segment_length`` steps have all been taken, are still held and lie inside one
+        episode. It changes with every step (and the history's eviction); ask it when the pairs are drawn.
+        """
+        return self._history.segment_starts(self.segment_length)
+
     def _held_start(self, start: int) -> int:
         """``start`` as an int, if it begins a held segment of one episode; else ``ValueError``."""
         starts = _starts([start], "start")
@@ -443,6 +491,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
             "teacher_seed": str(self.teacher_seed),
             "human_run": "" if self.human is None else self.human.run_name,
             "feedback_used": self._feedback_used,
+            "feedback_refused": self._feedback_refused,
             "episode": self._episode,
             "recent_returns": np.array([r for r, _ in self._recent], dtype=np.float64),
             "recent_lengths": np.array([n for _, n in self._recent], dtype=np.int64),
@@ -479,6 +528,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._teacher = ScriptedTeacher(self.teacher_config, seed=teacher_seed)
         self._history = history
         self._feedback_used = int(state["feedback_used"])
+        self._feedback_refused = int(state.get("feedback_refused", 0))  # absent from older state files
         self._episode = int(state["episode"])
         self._recent.extend(recent)
         self._log_chunks, self._log_cache = [log], log
@@ -514,6 +564,8 @@ _VECTOR_CALLABLE = frozenset(
         "query",
         "check_query",
         "segment",
+        "segments",
+        "segment_starts",
         "feedback_log",
         "state_dict",
         "load_state_dict",
@@ -529,6 +581,36 @@ def _task_spec(task: str) -> TaskSpec:
         hint = f" Did you mean {', '.join(map(repr, close))}?" if close else ""
         raise ValueError(f"unknown task {task!r}.{hint} pbrl_envs.tasks() lists all {len(TASKS)} tasks.")
     return TASKS[task]
+
+
+def env_protocol(env_id: str, **make_kwargs: Any) -> Protocol:
+    """The protocol ``gym.make(env_id, **make_kwargs).unwrapped.protocol`` has, without making the env.
+
+    Example:
+        >>> from pbrl_envs.env import env_protocol
+        >>> env_protocol("PbRL/Walker-walk-mistake0.3-v0", feedback_budget=42).total_feedback
+        42
+
+    Raises:
+        ValueError: If ``env_id`` is not a ``PbRL/...`` id, or for bad keyword arguments.
+    """
+    spec = gym.spec(env_id)
+    if spec.entry_point != ENTRY_POINT:
+        raise ValueError(f"{env_id!r} is not a PbRL/... env (its entry point is {spec.entry_point!r})")
+    kwargs = {**spec.kwargs, **make_kwargs}
+    return _protocol(
+        _task_spec(kwargs["task"]),
+        _teacher_config(kwargs.get("teacher", "oracle")),
+        kwargs.get("protocol"),
+        kwargs.get("feedback_budget"),
+    )
+
+
+def _teacher_config(teacher: str | TeacherConfig) -> TeacherConfig:
+    """The scripted teacher's config (the oracle, which gives the rational labels, for ``human``)."""
+    if teacher == HUMAN_TEACHER:
+        return TeacherConfig()
+    return teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher)
 
 
 def _protocol(

@@ -112,6 +112,13 @@ class History:
                 f"(segments must lie inside one episode)"
             )
 
+    def segment_starts(self, length: int) -> np.ndarray:
+        """int64, ascending: every held start of a ``length``-step segment that lies inside one episode."""
+        starts = np.arange(self.oldest_id, self.num_steps - length + 1, dtype=np.int64)
+        first = self.episodes[starts % self.capacity]
+        last = self.episodes[(starts + length - 1) % self.capacity]
+        return starts[first == last]
+
     def slots(self, starts: np.ndarray, length: int) -> np.ndarray:
         """Buffer slots ``(N, length)`` of the segments starting at ``starts``."""
         return (starts[:, None] + np.arange(length)) % self.capacity

@@ -148,14 +148,14 @@ def test_metaworld_reports_success_every_step():
     for _ in range(5):
         info = env.step(env.action_space.sample())[-1]
         assert isinstance(info["is_success"], bool)
-    assert set(info) == {"step_id", "is_success"}
+    assert set(info) == {"step_id", "episode_id", "is_success"}
 
 
 def test_native_info_is_withheld_because_it_reveals_the_reward():
     env = gym.make("PbRL/HalfCheetah-oracle-v0")
     env.reset(seed=0)
     info = env.step(env.action_space.sample())[-1]
-    assert set(info) == {"step_id"}
+    assert set(info) == {"step_id", "episode_id"}
 
 
 @pytest.mark.parametrize("task", ["Walker-walk", "Hammer", "HalfCheetah", "FetchReachDense"])
