@@ -24,11 +24,11 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
+import gymnasium as gym
+
 from pbrl_envs import AlgorithmConfig
 
 if TYPE_CHECKING:
-    import gymnasium as gym
-
     from rime_agent.agent import RIME
     from rime_agent.config import RIMEConfig
 
@@ -107,21 +107,31 @@ def _factory(name: str) -> Callable[..., RIME]:
         from rime_agent.config import RIMEConfig
 
         if isinstance(config, AlgorithmConfig):
+            from rime_agent.presets import SCHEDULE_FIELDS, resolve
+
             kwargs.setdefault("run_dir", config.work_dir)
-            rime_config = RIMEConfig.preset(config.preset, name).override(
-                {**_runner_settings(config), **config.overrides}
+            env = gym.make(env, **kwargs.pop("env_kwargs", None) or {}) if isinstance(env, str) else env
+            # The schedule is the runner's protocol as it is, not the preset's: those fields come from it.
+            schedule = {**dict.fromkeys(SCHEDULE_FIELDS), "feedback.spread_budget": False}
+            preset = RIMEConfig.preset(config.preset, name).override(
+                {**_runner_settings(config), **schedule, **config.overrides}
             )
+            pbrl = env.unwrapped
+            rime_config = resolve(preset, pbrl.task, config.run_protocol(env), pbrl.feedback_left)
         else:
             rime_config = (config if config is not None else RIMEConfig.preset("cpu")).with_algo(name)
         return RIME(env, rime_config, seed=seed, **kwargs)
 
     make.__name__ = name.replace("-", "_").replace("+", "_")
+    make.description = ALGORITHMS[name].description  # type: ignore[attr-defined]  (pbrl-bench list)
     make.__doc__ = f"""Build the ``{name}`` agent: {ALGORITHMS[name].description}.
 
     ``config`` is a :class:`RIMEConfig` (default: the ``cpu`` preset), or the benchmark runner's
-    :class:`pbrl_envs.AlgorithmConfig`: then its preset, with the run length, threads and device it gives
-    and its ``overrides`` (dotted ``section.field`` keys); RIME's own evaluation and periodic checkpoints
-    are off (the runner evaluates), and the run directory is the runner's ``work_dir``.
+    :class:`pbrl_envs.AlgorithmConfig`: then its preset's networks and training, with the run length,
+    threads and device it gives, the budget, sessions and pre-training of its ``protocol`` (RIME's table's
+    shorter unsupervised phase on Cheetah with warm start, the sessions unchanged), and its ``overrides``
+    (dotted ``section.field`` keys); RIME's own evaluation and periodic checkpoints are off (the runner
+    evaluates), and the run directory is the runner's ``work_dir``.
     """
     return make
 

@@ -2,8 +2,9 @@
 
 - ``paper``: the paper's networks, batch sizes and schedules (its SAC, PEBBLE and RIME tables, the env's
   protocol for budgets and steps): 1M steps, for a GPU machine (``run.device=auto``).
-- ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, sessions spaced so the env's whole budget is asked
-  (on Walker-walk-mistake0.3: 1000 labels, 100 a session, every 10k steps); about 40 minutes on one core.
+- ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, the env's protocol scaled to that length by
+  :meth:`pbrl_envs.Protocol.scaled` (``feedback.spread_budget``; on Walker-walk-mistake0.3: 1000 labels,
+  100 a session, every 10k steps); about 40 minutes on one core.
 - ``demo``: ``cpu`` shortened to 15k steps and 500 labels (5 sessions): a few minutes, for ``make demo``.
 - ``smoke``: tiny networks and schedules that finish in well under a minute, for tests.
 
@@ -20,6 +21,7 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 from pbrl_envs import Protocol, TaskSpec
@@ -78,8 +80,16 @@ Its SAC table gives Cheetah 1e-3: that is the true-reward SAC's (``pbrl-bench``'
 RIME_UNSUPERVISED_STEPS = {"Cheetah-run": 2000}
 """The paper's RIME table: RIME's pre-training steps where they differ from the PEBBLE pipeline's 9000.
 
-Applied to the variants with warm start; the others (PEBBLE, SURF, RUNE, MRN) keep the env protocol's.
+Applied to the variants with warm start, where the protocol's unsupervised phase is longer; the others
+(PEBBLE, SURF, RUNE, MRN) keep the protocol's. The session schedule is the protocol's for every variant:
+such a variant asks its first labels earlier, then at the same interval, the same number per session.
 """
+
+SCHEDULE_FIELDS = (
+    "feedback.total", "feedback.per_session", "feedback.every", "pretrain.seed_steps",
+    "pretrain.unsupervised_steps",
+)  # fmt: skip
+"""The config fields a :class:`pbrl_envs.Protocol` decides (with ``run.total_steps``)."""
 
 SURF_THRESHOLD = {"Cheetah-run": 0.999, "Sweep-into": 0.999}
 """The paper's SURF table: tau per task; every other task 0.99."""
@@ -129,29 +139,60 @@ def domain_defaults(task: TaskSpec) -> dict[str, Any]:
     }
 
 
+def unsupervised_steps(task: TaskSpec, protocol: Protocol, warm_start: bool) -> int:
+    """The unsupervised pre-training steps of a variant: the protocol's, or RIME's table's where shorter."""
+    steps = protocol.unsupervised_steps
+    return min(RIME_UNSUPERVISED_STEPS.get(task.name, steps), steps) if warm_start else steps
+
+
+def run_schedule(config: RIMEConfig, protocol: Protocol, env_budget: int) -> Protocol:
+    """``protocol`` with the config's explicit schedule fields, scaled to ``run.total_steps``.
+
+    What ``feedback.spread_budget`` resolves against: the one rule of :meth:`pbrl_envs.Protocol.scaled`.
+    The unsupervised steps in it are the protocol's (or the config's own), never RIME's shorter warm-start
+    phase, so that every variant gets the same sessions.
+    """
+    feedback, pretrain = config.feedback, config.pretrain
+    explicit = {
+        "total_feedback": env_budget if feedback.total is None else feedback.total,
+        "feedback_per_session": feedback.per_session, "feedback_every": feedback.every,
+        "seed_steps": pretrain.seed_steps, "unsupervised_steps": pretrain.unsupervised_steps,
+    }  # fmt: skip
+    schedule = replace(protocol, **{k: v for k, v in explicit.items() if v is not None})
+    return schedule.scaled(config.run.total_steps or protocol.total_steps)
+
+
 def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: int) -> RIMEConfig:
     """``config`` with every ``None`` filled from ``task``'s domain and ``protocol``, checked against them.
+
+    With ``feedback.spread_budget``, ``protocol`` is first :func:`run_schedule`'s (the protocol scaled to
+    the run), and the budget, sessions and pre-training come from it.
 
     Args:
         config: The config to resolve.
         task: The env's task.
-        protocol: The env's protocol (budget, schedule, evaluation).
+        protocol: The run's protocol (budget, schedule, evaluation): the env's, or the benchmark runner's
+            ``AlgorithmConfig.protocol``.
         env_budget: Labels the env still allows (``feedback_left``).
 
     Raises:
         ValueError: If the budget exceeds the env's or the schedule does not fit the run.
     """
+    if config.feedback.spread_budget:
+        explicit_unsupervised = config.pretrain.unsupervised_steps is not None
+        protocol = run_schedule(config, protocol, env_budget)
+        config = config.override({
+            "feedback.total": protocol.total_feedback, "feedback.per_session": protocol.feedback_per_session,
+            "feedback.every": protocol.feedback_every, "pretrain.seed_steps": protocol.seed_steps,
+            "pretrain.unsupervised_steps": protocol.unsupervised_steps if explicit_unsupervised else None,
+        })  # fmt: skip
     fill: dict[str, Any] = {}
     defaults = {
         **domain_defaults(task),
         **baseline_defaults(task),
         "pretrain.seed_steps": protocol.seed_steps,
-        "pretrain.unsupervised_steps": (
-            RIME_UNSUPERVISED_STEPS.get(task.name, protocol.unsupervised_steps)
-            if config.warm_start.enabled
-            else protocol.unsupervised_steps
-        ),
-        "feedback.total": env_budget,
+        "pretrain.unsupervised_steps": unsupervised_steps(task, protocol, config.warm_start.enabled),
+        "feedback.total": min(env_budget, protocol.total_feedback),
         "feedback.per_session": protocol.feedback_per_session,
         "feedback.every": protocol.feedback_every,
         "run.total_steps": protocol.total_steps,
@@ -179,8 +220,4 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
     if config.reward.min_epochs > config.reward.max_epochs:
         r = config.reward
         raise ValueError(f"reward.min_epochs={r.min_epochs} exceeds reward.max_epochs={r.max_epochs}")
-    if feedback.spread_budget and feedback.total > 0:
-        sessions = -(-feedback.total // feedback.per_session)
-        spread = (run.total_steps - pretrain_end) // (sessions + 1) // 100 * 100
-        config = config.override({"feedback.every": max(100, min(feedback.every, spread))})
     return config

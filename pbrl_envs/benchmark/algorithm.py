@@ -4,11 +4,39 @@ An algorithm is a factory ``make(env, seed, config) -> agent`` whose agent has `
 ``predict(obs, deterministic=True)``. That is all: the runner evaluates the agent's current policy on a
 separate env instance every ``eval_every`` training steps (by watching the training env's steps), counts
 the feedback used from the env, and writes the results, so the algorithm knows nothing about evaluation
-or bookkeeping. Two optional methods add to the result record:
+or bookkeeping.
 
-- ``config_dict()``: the agent's fully resolved configuration, JSON-ready (recorded next to ``config``);
-- ``diagnostics()``: anything it measured about itself, JSON-ready (RIME: its per-session denoising
-  diagnostics).
+What the runner fixes for every algorithm of a cell, so that a comparison is fair by construction:
+
+- the schedule: ``config.protocol`` is the env's protocol scaled to ``total_steps``
+  (:meth:`pbrl_envs.Protocol.scaled`): the budget, labels per session, the session steps
+  (``config.protocol.session_steps``) and pre-training. Follow it; the env's own ``protocol`` is the same;
+- the budget: the env is made with ``feedback_budget=config.protocol.total_feedback``, so no algorithm can
+  ask more (:class:`pbrl_envs.FeedbackBudgetExceeded`); the record keeps the labels asked, charged,
+  skipped and refused;
+- the teacher's noise: the env is made with a ``teacher_seed`` derived from the cell's seed, so every
+  algorithm of a cell meets the same noise whether or how it seeds its resets;
+- the evaluation episodes (a separate env seeded from the cell's seed).
+
+**``predict`` is called from inside ``env.step()``.** The evaluation runs right after the training step
+that completes a multiple of ``eval_every``, inside that ``step`` call, on the evaluation env. So
+``predict`` must not step the training env or change training state, and must work mid-``learn`` (SB3's
+``model.predict`` does).
+
+**Steps.** ``learn`` should take exactly ``total_steps`` env steps. The runner counts the steps taken and
+records them (``steps``) next to those asked (``total_steps``); the report flags a cell whose algorithm
+took more or fewer (on-policy learners such as PPO round up to whole rollouts: stop them at
+``total_steps``, or expect the flag).
+
+Two optional methods add to the result record:
+
+- ``config_dict()``: the agent's fully resolved configuration, JSON-ready (recorded as
+  ``resolved_config``);
+- ``diagnostics()``: anything it measured about itself, JSON-ready (recorded as ``diagnostics``). The
+  report reads one key: ``"sessions"``, a list with one dict per feedback session, and from each the
+  numbers it finds among :data:`DIAGNOSTIC_COLUMNS` (mean over sessions and seeds; a missing or
+  non-numeric value is left out of the mean, a column no session has shows "–"). Everything else is
+  kept in the record but not reported. RIME reports every column.
 
 Example (a complete, if useless, algorithm; a real one asks ``env.unwrapped.query`` for labels):
     >>> import gymnasium as gym, pbrl_envs
@@ -31,11 +59,29 @@ Example (a complete, if useless, algorithm; a real one asks ``env.unwrapped.quer
 
 from __future__ import annotations
 
+import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, runtime_checkable
 
 import numpy as np
+
+from pbrl_envs.protocol import Protocol
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+DIAGNOSTIC_COLUMNS: Mapping[str, str] = {
+    "trusted_frac": "share of the labelled pairs trained on with the label given",
+    "flipped_frac": "share of the labelled pairs trained on with the label flipped",
+    "trust_precision": "of the pairs trusted, the share whose label is clean (equals the rational label)",
+    "trust_recall": "of the clean labels, the share trusted",
+    "flip_accuracy": "of the flipped labels, the share that undid a real mistake",
+    "rational_agreement": "the reward model's preferences against the noise-free labels (ties left out)",
+    "tau_lower": "the discriminator's lower KL threshold that session (RIME)",
+}
+"""The per-session keys of ``diagnostics()["sessions"]`` the report shows, with what each means. Shares are
+in [0, 1]; the truth (clean, rational) comes from the env's evaluation-only ``feedback_log()``."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +98,9 @@ class AlgorithmConfig:
         work_dir: A folder the algorithm may write its own logs and checkpoints to, or ``None``.
         threads: Torch threads the algorithm should use (``None``: leave torch's default).
         device: The torch device: ``cpu``, ``cuda`` or ``auto``.
+        protocol: The run's schedule: the env's protocol scaled to ``total_steps``
+            (:meth:`pbrl_envs.Protocol.scaled`). The runner always sets it; :meth:`run_protocol` gives it
+            for a config made by hand without one.
     """
 
     total_steps: int
@@ -60,10 +109,22 @@ class AlgorithmConfig:
     work_dir: str | None = None
     threads: int | None = 1
     device: str = "cpu"
+    protocol: Protocol | None = None
+
+    def run_protocol(self, env: gym.Env) -> Protocol:
+        """:attr:`protocol`, or where it is ``None``, ``env``'s protocol scaled to :attr:`total_steps`.
+
+        Example:
+            >>> import gymnasium as gym, pbrl_envs
+            >>> env = gym.make("PbRL/Walker-walk-mistake0.3-v0")
+            >>> AlgorithmConfig(total_steps=120_000).run_protocol(env).session_steps[:2]
+            (10000, 20000)
+        """
+        return self.protocol if self.protocol is not None else env.unwrapped.protocol.scaled(self.total_steps)
 
 
 @runtime_checkable
-class PbRLAlgorithm(Protocol):
+class PbRLAlgorithm(typing.Protocol):
     """An agent the runner can train and evaluate."""
 
     def learn(self, total_steps: int) -> Any:

@@ -1,16 +1,21 @@
 """One cell of a sweep: one algorithm on one env with one seed, trained, evaluated and recorded.
 
-Every algorithm of a sweep meets the same env (id, teacher, budget), the same evaluation env seeds and the
-same schedule: the env is made here, the evaluation runs here (see :mod:`pbrl_envs.benchmark.schedule`),
-and the result record is written here, atomically, the moment the cell ends.
+Every algorithm of a sweep meets the same env (id, teacher, budget), the same teacher noise, the same
+evaluation env seeds and the same schedule: the env is made here, with the env's protocol scaled to the
+run (:meth:`pbrl_envs.Protocol.scaled`, also ``AlgorithmConfig.protocol``), that protocol's budget and a
+teacher seed derived from the cell's seed; the evaluation runs here (see
+:mod:`pbrl_envs.benchmark.schedule`), and the result record is written here, atomically, the moment the
+cell ends.
 
 Example:
     >>> import tempfile
     >>> from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell
     >>> plan = RunPlan(preset="smoke", steps=300, eval_every=150, eval_episodes=1)
     >>> record = run_cell(Cell("sac", "PbRL/Reacher-oracle-v0", 0), plan, tempfile.mkdtemp())
-    >>> record["pbrl"], [point["step"] for point in record["curve"]], record["feedback_used"]
+    >>> record["pbrl"], [point["step"] for point in record["curve"]], record["labels"]["charged"]
     (False, [0, 150, 300], 0)
+    >>> record["steps"] == record["total_steps"] == 300, record["labels"]["budget"]
+    (True, 200)
 """
 
 from __future__ import annotations
@@ -36,7 +41,9 @@ import numpy as np
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, reveals_reward
 from pbrl_envs.benchmark.registry import load_algorithm
 from pbrl_envs.benchmark.schedule import EvaluationSchedule
+from pbrl_envs.env import PbRLEnv, env_protocol
 from pbrl_envs.evaluation import Evaluator
+from pbrl_envs.protocol import Protocol
 
 PRESET_SCHEDULES: Mapping[str, tuple[int | None, int | None, int | None]] = {
     "smoke": (2000, 1000, 2),
@@ -128,31 +135,60 @@ def eval_seed(seed: int) -> int:
     return int(np.random.SeedSequence([seed, 0x5EED]).generate_state(1)[0])
 
 
-def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str, Any]:
+def teacher_seed(seed: int) -> int:
+    """The training env's ``teacher_seed`` for a cell seed: the same for every algorithm, whatever its resets.
+
+    Example:
+        >>> teacher_seed(0) == teacher_seed(0) != teacher_seed(1)
+        True
+    """
+    return int(np.random.SeedSequence([seed, 0x7EAC4E]).generate_state(1)[0])
+
+
+def cell_protocol(env_id: str, plan: RunPlan, env_kwargs: Mapping[str, Any] | None = None) -> Protocol:
+    """The protocol of a cell: ``env_id``'s scaled to the plan's steps, with the plan's evaluation.
+
+    Example:
+        >>> p = cell_protocol("PbRL/Walker-walk-mistake0.3-v0", RunPlan(preset="cpu"))
+        >>> p.total_steps, p.total_feedback, p.feedback_every, p.eval_every
+        (120000, 1000, 10000, 10000)
+    """
+    base = env_protocol(env_id, **(plan.env_kwargs if env_kwargs is None else env_kwargs))
+    steps, every, episodes = plan.schedule(base)
+    return dataclasses.replace(base.scaled(steps), eval_every=every, eval_episodes=episodes)
+
+
+def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None = None) -> dict[str, Any]:
     """Train and evaluate ``cell``; write and return its result record (``cell_dir/record.json``).
 
-    The evaluation runs at step 0, every ``eval_every`` training steps and at the end (if the last step
-    is not already a multiple), each time ``eval_episodes`` deterministic episodes on a separate env
-    made with ``feedback_budget=0``.
+    ``root`` is the folder a relative file algorithm is found in (default: the current folder).
+
+    The training env is made with the cell's protocol (:func:`cell_protocol`), so its budget is that
+    protocol's ``total_feedback``, and with ``teacher_seed`` (:func:`teacher_seed`) unless the plan's
+    ``env_kwargs`` set one. The evaluation runs at step 0, every ``eval_every`` training steps and at the
+    end (if the last step is not already a multiple), each time ``eval_episodes`` deterministic episodes
+    on a separate env made with ``feedback_budget=0``.
     """
     started, wall = _now(), time.perf_counter()
     cell_dir = Path(cell_dir)
     cell_dir.mkdir(parents=True, exist_ok=True)
-    factory = load_algorithm(cell.algo)
+    factory = load_algorithm(cell.algo, root)
     true_reward = reveals_reward(factory)
-    train_kwargs = {**plan.env_kwargs, **({"reveal_reward": True} if true_reward else {})}
+    protocol = cell_protocol(cell.env_id, plan)
+    train_kwargs = {
+        "teacher_seed": teacher_seed(cell.seed),
+        **{k: v for k, v in plan.env_kwargs.items() if k not in ("protocol", "feedback_budget")},
+        "protocol": protocol, **({"reveal_reward": True} if true_reward else {}),
+    }  # fmt: skip
     train_env = gym.make(cell.env_id, **train_kwargs)
     pbrl = train_env.unwrapped
-    steps, every, episodes = plan.schedule(pbrl.protocol)
-    evaluator = Evaluator(
-        gym.make(cell.env_id, **{**plan.env_kwargs, "feedback_budget": 0}),
-        pbrl.protocol.metric,
-        eval_seed(cell.seed),
-    )
-    env = EvaluationSchedule(train_env, evaluator, every, episodes)
+    steps = protocol.total_steps
+    eval_env = gym.make(cell.env_id, **{**plan.env_kwargs, "feedback_budget": 0})
+    evaluator = Evaluator(eval_env, protocol.metric, eval_seed(cell.seed))
+    env = EvaluationSchedule(train_env, evaluator, protocol.eval_every, protocol.eval_episodes)
     config = AlgorithmConfig(
         total_steps=steps, preset=plan.preset, overrides=dict(plan.overrides.get(cell.algo, {})),
-        work_dir=str(cell_dir / "work"), threads=plan.threads, device=plan.device,
+        work_dir=str(cell_dir / "work"), threads=plan.threads, device=plan.device, protocol=protocol,
     )  # fmt: skip
     agent = factory(env, cell.seed, config)
     env.attach(lambda obs: agent.predict(obs, deterministic=True))
@@ -160,17 +196,19 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str, Any]:
     agent.learn(steps)
     if env.curve[-1][0] != env.steps:
         env.evaluate_now()
-    protocol = dataclasses.replace(pbrl.protocol, total_steps=steps, eval_every=every, eval_episodes=episodes)
     record = {
         "cell": dataclasses.asdict(cell),
         "status": "finished",
         "pbrl": not true_reward,
-        "metric": pbrl.protocol.metric,
+        "metric": protocol.metric,
         "final": env.curve[-1][1],
         "curve": [{"step": s, "value": v} for s, v in env.curve],
         "steps": env.steps,
+        "total_steps": steps,
         "feedback_used": int(pbrl.feedback_used),
         "feedback_budget": int(pbrl.feedback_used + pbrl.feedback_left),
+        "labels": labels_used(pbrl),
+        "teacher_seed": int(pbrl.teacher_seed),
         "task": pbrl.task.name,
         "suite": pbrl.task.source,
         "episode_length": int(pbrl.episode_length),
@@ -192,7 +230,22 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str, Any]:
     return record
 
 
-def run_cell_safely(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str, Any]:
+def labels_used(pbrl: PbRLEnv) -> dict[str, int]:
+    """The labels of ``pbrl``'s run, as the record keeps them.
+
+    ``budget``; ``charged``: every answered pair, skipped ones too; ``skipped``: of those, no label
+    given; ``refused``: asked beyond the budget, never charged; ``asked``: charged + refused.
+    """
+    used, refused = int(pbrl.feedback_used), int(pbrl.feedback_refused)
+    return {
+        "budget": used + int(pbrl.feedback_left), "asked": used + refused, "charged": used,
+        "skipped": int(pbrl.feedback_log().skipped.sum()), "refused": refused,
+    }  # fmt: skip
+
+
+def run_cell_safely(
+    cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None = None
+) -> dict[str, Any]:
     """:func:`run_cell`, but a crash becomes ``cell_dir/error.json`` (returned) instead of an exception."""
     cell_dir = Path(cell_dir)
     marker = cell_dir / "running.json"
@@ -203,7 +256,7 @@ def run_cell_safely(cell: Cell, plan: RunPlan, cell_dir: str | Path) -> dict[str
             import torch
 
             torch.set_num_threads(plan.threads)
-        record = run_cell(cell, plan, cell_dir)
+        record = run_cell(cell, plan, cell_dir, root)
         (cell_dir / "error.json").unlink(missing_ok=True)
         return record
     except Exception as error:  # noqa: BLE001  (any crash of third-party code is recorded, not raised)

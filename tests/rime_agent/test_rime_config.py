@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from dataclasses import fields
 from pathlib import Path
@@ -10,7 +11,7 @@ import gymnasium as gym
 import pytest
 from rime_helpers import FAST_ENV
 
-import pbrl_envs  # noqa: F401
+import pbrl_envs
 from rime_agent import ALGORITHMS, PRESETS, RIMEConfig
 from rime_agent.cli import build_parser, config_from_args, main
 from rime_agent.config import SECTIONS
@@ -111,10 +112,64 @@ def test_bad_values_name_the_field_and_what_is_allowed():
 def test_budget_beyond_the_envs_and_a_schedule_that_does_not_fit_are_refused():
     env = walker()
     with pytest.raises(ValueError, match=r"feedback.total=5000 exceeds the env's feedback budget of 1000"):
-        resolve(RIMEConfig.preset("cpu").override({"feedback.total": 5000}), env.task, env.protocol, 1000)
-    short = RIMEConfig.preset("cpu").override({"run.total_steps": 5000})
+        resolve(RIMEConfig.preset("paper").override({"feedback.total": 5000}), env.task, env.protocol, 1000)
+    short = RIMEConfig.preset("paper").override({"run.total_steps": 5000})
     with pytest.raises(ValueError, match=r"pre-training .* = 10000\) must end before run.total_steps=5000"):
         resolve(short, env.task, env.protocol, 1000)
+    # The cpu preset spreads the budget by Protocol.scaled, which shrinks pre-training to a third of the run:
+    # 1000 and 9000 in proportion to 5000 // 3 = 1666, rounded down.
+    spread = RIMEConfig.preset("cpu").override({"run.total_steps": 5000})
+    spread = resolve(spread, env.task, env.protocol, 1000)
+    assert (spread.pretrain.seed_steps, spread.pretrain.unsupervised_steps) == (166, 1499)
+
+
+@pytest.mark.parametrize("task", ["Walker-walk", "Cheetah-run", "Quadruped-walk", "Button-press", "Reacher"])
+@pytest.mark.parametrize("algo", ["rime", "pebble", "surf"])
+def test_the_spread_presets_take_their_schedule_from_protocol_scaled(task, algo):
+    env = gym.make(pbrl_envs.env_id(task, "mistake0.3")).unwrapped
+    cpu = resolve(RIMEConfig.preset("cpu", algo), env.task, env.protocol, env.feedback_left)
+    scaled = env.protocol.scaled(120_000)
+    assert (cpu.feedback.total, cpu.feedback.per_session, cpu.feedback.every, cpu.pretrain.seed_steps) == (
+        scaled.total_feedback, scaled.feedback_per_session, scaled.feedback_every, scaled.seed_steps,
+    )  # fmt: skip
+    warm = task == "Cheetah-run" and algo == "rime"  # the RIME table's 2000; the sessions stay the protocol's
+    assert cpu.pretrain.unsupervised_steps == (2000 if warm else scaled.unsupervised_steps)
+    demo = resolve(RIMEConfig.preset("demo", algo), env.task, env.protocol, env.feedback_left)
+    assert (demo.feedback.total, demo.feedback.every, demo.pretrain.unsupervised_steps) == (500, 1800, 3000)
+
+
+def test_the_runner_s_protocol_decides_the_schedule_of_every_variant():
+    from pbrl_envs import AlgorithmConfig, protocol_for
+    from rime_agent.algorithms import pebble, rime
+
+    protocol = dataclasses.replace(
+        protocol_for("Cheetah-run", 0.3), total_steps=6000, total_feedback=90, feedback_per_session=30,
+        feedback_every=800, seed_steps=200, unsupervised_steps=2600,
+    )  # fmt: skip
+    env = gym.make("PbRL/Cheetah-run-mistake0.3-v0", protocol=protocol)
+    sessions = {}
+    for factory in (rime, pebble):
+        config = AlgorithmConfig(total_steps=6000, preset="smoke", protocol=protocol)
+        resolved = factory(env, 0, config).config
+        feedback = resolved.feedback
+        assert (feedback.total, feedback.per_session, feedback.every) == (90, 30, 800)  # not the preset's 60
+        assert resolved.pretrain.seed_steps == 200 and resolved.run.total_steps == 6000
+        start = resolved.pretrain.seed_steps + resolved.pretrain.unsupervised_steps
+        sessions[factory.__name__] = [start + k * feedback.every for k in range(3)]
+    # PEBBLE pre-trains for the protocol's 2600 unsupervised steps, RIME for its table's 2000: RIME asks
+    # 600 steps earlier, the same labels at the same interval.
+    assert sessions == {"rime": [2200, 3000, 3800], "pebble": [2800, 3600, 4400]}
+    assert rime.description.startswith("RIME: warm start")
+
+    full = protocol_for("Cheetah-run", 0.3).scaled(120_000)
+    cpu = AlgorithmConfig(total_steps=120_000, preset="cpu", protocol=full)
+    cheetah = gym.make("PbRL/Cheetah-run-mistake0.3-v0")
+    rime_cpu, pebble_cpu = (f(cheetah, 0, cpu).config for f in (rime, pebble))
+    assert rime_cpu.pretrain.unsupervised_steps == 2000 and pebble_cpu.pretrain.unsupervised_steps == 9000
+    assert rime_cpu.feedback == pebble_cpu.feedback and rime_cpu.feedback.every == 10_000  # one schedule
+
+    overridden = AlgorithmConfig(6000, "smoke", {"feedback.total": 60}, protocol=protocol)
+    assert rime(env, 0, overridden).config.feedback.total == 60  # explicit settings win; the report flags it
 
 
 def test_dict_round_trip():
