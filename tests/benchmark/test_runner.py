@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import doctest
 import json
 import os
@@ -26,7 +27,8 @@ REPO = Path(__file__).resolve().parents[2]
 TINY = RunPlan(preset="smoke", steps=200, eval_every=100, eval_episodes=1)
 """A plan whose cells take a second or two (plus the process start)."""
 RIME_PLAN = RunPlan(preset="smoke", steps=800, eval_every=400, eval_episodes=1)
-"""Long enough for the smoke preset's pre-training (500 steps) and one feedback session."""
+"""Reacher's protocol scaled to 800 steps: pre-training 265 steps (26 + 239), then 5 sessions of 100 labels,
+every 100 steps."""
 
 
 @pytest.mark.parametrize("module", [algorithm, cell, paper, registry, report, sac, schedule, sweep])
@@ -56,12 +58,12 @@ def test_the_third_party_example_keeps_its_labelled_segments_past_the_env_histor
     # are evicted from the env, which crashed the example's refit (seen at 109k steps of the cpu sweep).
     prefsac = registry.load_algorithm(f"{REPO}/examples/third_party_algorithm.py:PrefSAC")
     env = gym.make(FAST_ENV, history_capacity=300)
-    config = algorithm.AlgorithmConfig(
-        total_steps=1200, preset="smoke", overrides={"sessions": 3, "epochs": 1}
-    )
+    config = algorithm.AlgorithmConfig(total_steps=1200, preset="smoke", overrides={"epochs": 1})
     agent = prefsac(env, 0, config)
     agent.learn(1200)
-    assert len(agent.pairs) >= 3 and agent.pbrl.oldest_step_id > agent.pairs[0].max()
+    # Its sessions are the protocol's: 8 of 100 labels, at 400, 500, ..., 1100 (Protocol.scaled).
+    assert agent.protocol.session_steps == tuple(range(400, 1101, 100)) and agent.pbrl.feedback_used == 800
+    assert len(agent.pairs) == 8 and agent.pbrl.oldest_step_id > agent.pairs[0].max()
     # The kept copies are those segments: SB3's replay buffer (never wrapped here) holds step i at row i.
     seen = agent.model.replay_buffer.observations[:, 0]
     h = agent.pbrl.segment_length
@@ -70,7 +72,7 @@ def test_the_third_party_example_keeps_its_labelled_segments_past_the_env_histor
     env.close()
 
 
-@pytest.mark.parametrize(("override", "value"), [("sessions", 0), ("epochs", -1), ("recent_steps", 0)])
+@pytest.mark.parametrize(("override", "value"), [("epochs", -1), ("recent_steps", 0)])
 def test_the_third_party_example_refuses_settings_it_cannot_run(override, value):
     prefsac = registry.load_algorithm(f"{REPO}/examples/third_party_algorithm.py:PrefSAC")
     config = algorithm.AlgorithmConfig(total_steps=100, preset="smoke", overrides={override: value})
@@ -172,8 +174,12 @@ def test_cell_record_holds_curve_feedback_protocol_and_provenance(tmp_path):
     record = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 4), plan, tmp_path)
     assert json.loads((tmp_path / "record.json").read_text())["final"] == pytest.approx(record["final"])
     assert [p["step"] for p in record["curve"]] == [0, 100, 200, 250]
-    assert record["feedback_used"] == 7 and record["feedback_budget"] == 1000 and record["pbrl"]
+    # Reacher's 1000 labels scaled to 250 steps: pre-training 82 steps, room for one 100-label session.
+    assert record["feedback_used"] == 7 and record["feedback_budget"] == 100 and record["pbrl"]
+    assert record["labels"] == {"budget": 100, "asked": 7, "charged": 7, "skipped": 0, "refused": 0}
     assert record["protocol"]["total_steps"] == 250 and record["protocol"]["eval_every"] == 100
+    assert record["protocol"] == dataclasses.asdict(cell.cell_protocol(FAST_ENV, plan))
+    assert record["teacher_seed"] == cell.teacher_seed(4) and record["steps"] == record["total_steps"] == 250
     assert record["teacher"] == "mistake0.3" and record["eps_mistake"] == 0.3 and record["task"] == "Reacher"
     assert record["algorithm_config"]["overrides"] == {"labels": 7}
     env = record["environment"]
@@ -183,10 +189,11 @@ def test_cell_record_holds_curve_feedback_protocol_and_provenance(tmp_path):
 
 def test_env_kwargs_may_set_what_the_runner_sets_for_its_own_envs(tmp_path):
     plan = RunPlan(
-        preset="smoke", steps=100, eval_every=100, eval_episodes=1, env_kwargs={"feedback_budget": 9}
-    )
+        preset="smoke", steps=300, eval_every=100, eval_episodes=1,
+        env_kwargs={"feedback_budget": 9, "teacher_seed": 5},
+    )  # fmt: skip
     record = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 0), plan, tmp_path)
-    assert record["feedback_budget"] == 9 and record["status"] == "finished"
+    assert record["feedback_budget"] == 9 and record["status"] == "finished" and record["teacher_seed"] == 5
 
 
 def test_every_algorithm_meets_the_same_evaluation_episodes(tmp_path):
@@ -204,13 +211,48 @@ def test_sac_is_the_true_reward_upper_bound(tmp_path):
     assert list(record["resolved_config"]["net_arch"]) == [64, 64]
 
 
+def test_the_runner_enforces_the_scaled_budget_and_records_what_was_refused(tmp_path):
+    plan = RunPlan(**{**TINY.__dict__, "steps": 250, "overrides": {target("GreedyPolicy"): {"labels": 150}}})
+    record = run_cell(Cell(target("GreedyPolicy"), FAST_ENV, 0), plan, tmp_path)
+    assert gym.make(FAST_ENV).unwrapped.feedback_left == 1000  # the env's own budget, for a 500k-step run
+    assert record["protocol"]["total_feedback"] == 100  # scaled to 250 steps by Protocol.scaled
+    assert record["labels"] == {"budget": 100, "asked": 250, "charged": 100, "skipped": 0, "refused": 150}
+
+
+def test_an_algorithm_that_resets_without_a_seed_meets_the_same_teacher_noise(tmp_path):
+    # HalfCheetah with no reset noise: both algorithms take the same trajectory whatever their reset, so
+    # the rational labels agree and any difference would be the teacher's noise.
+    env_id, sim = "PbRL/HalfCheetah-mistake0.3-v0", {"sim_kwargs": {"reset_noise_scale": 0.0}}
+    plan = RunPlan(preset="smoke", steps=300, eval_every=0, eval_episodes=1, env_kwargs=sim)
+    seeded = run_cell(Cell(target("SeededReset"), env_id, 3), plan, tmp_path / "seeded")
+    unseeded = run_cell(Cell(target("UnseededReset"), env_id, 3), plan, tmp_path / "unseeded")
+    assert seeded["teacher_seed"] == unseeded["teacher_seed"] == cell.teacher_seed(3)
+    assert seeded["diagnostics"]["labels"] == unseeded["diagnostics"]["labels"]
+    assert seeded["diagnostics"]["flipped"] > 3  # the mistake teacher did flip some of the 40
+    # Without the runner's teacher_seed, the unseeded algorithm's teacher is keyed on fresh entropy.
+    config = algorithm.AlgorithmConfig(total_steps=300)
+    alone = []
+    for name in ("SeededReset", "UnseededReset"):
+        agent = registry.load_algorithm(target(name))(gym.make(env_id, **sim), 3, config)
+        agent.learn(300)
+        alone.append(agent.diagnostics()["labels"])
+    assert alone[0] == seeded["diagnostics"]["labels"] and alone[1] != alone[0]
+
+
+def test_the_steps_an_algorithm_took_are_recorded_next_to_those_asked(tmp_path):
+    plan = RunPlan(**{**TINY.__dict__, "overrides": {target("ZeroPolicy"): {"extra_steps": 24}}})
+    record = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 0), plan, tmp_path)
+    assert (record["steps"], record["total_steps"]) == (224, 200)
+    assert [p["step"] for p in record["curve"]] == [0, 100, 200, 224]
+
+
 # ------------------------------------------------------------------------------------------ sweeps
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory):
     """RIME, the third-party example and sac, one seed each, two workers."""
     out = tmp_path_factory.mktemp("local_sweep")
     prefsac = f"{REPO}/examples/third_party_algorithm.py:PrefSAC"
-    plan = RunPlan(**{**RIME_PLAN.__dict__, "overrides": {prefsac: {"sessions": 2, "epochs": 2}}})
+    plan = RunPlan(**{**RIME_PLAN.__dict__, "overrides": {prefsac: {"epochs": 2}}})
     s = Sweep(["rime", prefsac, "sac"], [FAST_ENV], [0], plan)
     summary = s.run(out, workers=2, progress=False)
     return out, s, summary
@@ -222,10 +264,16 @@ def test_local_sweep_runs_every_cell_and_records_diagnostics(local_sweep):
     records = {r["cell"]["algo"].split(":")[-1]: r for r in load_records(out)}
     assert set(records) == {"rime", "PrefSAC", "sac"}
     rime, prefsac = records["rime"], records["PrefSAC"]
-    assert rime["feedback_used"] == 20 and rime["resolved_config"]["algo"] == "rime"
+    assert rime["resolved_config"]["algo"] == "rime"
+    # One budget and schedule for both (before issue 20: rime 20 labels, PrefSAC 1000).
+    assert rime["labels"] == prefsac["labels"] == {
+        "budget": 500, "asked": 500, "charged": 500, "skipped": 0, "refused": 0
+    }
+    feedback = rime["resolved_config"]["feedback"]
+    assert (feedback["total"], feedback["per_session"], feedback["every"]) == (500, 100, 100)
     sessions = rime["diagnostics"]["sessions"]
-    assert len(sessions) == 1 and 0 <= sessions[0]["trusted_frac"] <= 1
-    assert prefsac["feedback_used"] == 1000 and prefsac["diagnostics"] is None
+    assert len(sessions) == 5 and all(0 <= s["trusted_frac"] <= 1 for s in sessions)
+    assert prefsac["diagnostics"] is None and records["sac"]["labels"]["charged"] == 0
     assert [p["step"] for p in prefsac["curve"]] == [0, 400, 800]
     assert json.loads((out / "sweep.json").read_text())["plan"]["steps"] == 800
     assert not list(out.glob("cells/*/running.json"))
@@ -239,7 +287,7 @@ def test_surf_rune_and_mrn_run_through_the_runner(tmp_path):
     for algo, record in records.items():
         config = record["resolved_config"]
         assert (
-            record["feedback_used"] == 20
+            record["feedback_used"] == 500
             and config["algo"] == algo
             and [p["step"] for p in record["curve"]] == [0, 400, 800]
         )
@@ -249,8 +297,8 @@ def test_surf_rune_and_mrn_run_through_the_runner(tmp_path):
         assert not config["warm_start"]["enabled"] and not config["denoise"]["lower_bound"]
     assert records["surf"]["diagnostics"]["sessions"][0]["surf_unlabelled"] > 0
     assert records["rune"]["diagnostics"]["sessions"][0]["rune_beta"] == pytest.approx(
-        0.05 * (1 - 1e-4) ** 500, rel=1e-5
-    )  # sessions.csv keeps 6 significant digits
+        0.05 * (1 - 1e-4) ** 265, rel=1e-5
+    )  # the first session, right after the 265 steps of pre-training; sessions.csv keeps 6 digits
     assert records["mrn"]["resolved_config"]["mrn"]["every"] == 100
     (mrn_summary,) = tmp_path.glob("cells/mrn__*/work/summary.json")
     assert json.loads(mrn_summary.read_text())["seconds"]["mrn_bilevel"] > 0  # updates at 600, 700, 800
