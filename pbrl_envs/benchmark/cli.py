@@ -5,7 +5,7 @@ r"""``pbrl-bench``: run a sweep, see its state, write its report, list the algor
     pbrl-bench run --sweep benchmarks/sweeps/walker_cpu.toml      # the same, from a TOML file
     pbrl-bench status results/DIR
     pbrl-bench report results/DIR
-    pbrl-bench list
+    pbrl-bench list                                   # each algorithm, with its one-line description
 
 A sweep file holds the same keys as the ``run`` options (``algos``, ``envs``, ``seeds``, ``preset``,
 ``steps``, ``eval_every``, ``eval_episodes``, ``out``, ``backend``, ``workers``, ``threads``, ``device``,
@@ -64,7 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--gpus-per-cell", type=float, help="Ray num_gpus per cell (default 0)")
     run.add_argument(
         "--set", action="append", default=[], metavar="ALGO:KEY=VALUE",
-        help="an algorithm setting, e.g. rime:reward.max_epochs=10 (VALUE is JSON or a string); repeatable",
+        help="an algorithm setting, e.g. rime:reward.max_epochs=10 or path/algo.py:Class:key=3 (split at the "
+        "last ':' before '='; ALGO may be the report's short name; VALUE is JSON or a string); repeatable",
     )  # fmt: skip
     run.add_argument("--retry-failed", action="store_true", help="rerun the cells that crashed last time")
     run.add_argument("--quiet", action="store_true", help="no progress display")
@@ -100,19 +101,46 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
             settings[key] = value
     overrides = {algo: dict(values) for algo, values in settings.get("overrides", {}).items()}
     for item in args.set:
-        algo, colon, assignment = item.partition(":")
-        key, equals, value = assignment.partition("=")
-        if not (colon and equals and algo and key):
-            raise ValueError(f"bad --set {item!r}: use ALGO:KEY=VALUE, e.g. rime:reward.max_epochs=10")
-        overrides.setdefault(algo, {})[key] = _value(value)
-    settings["overrides"] = overrides
+        algo, key, value = parse_set(item)
+        overrides.setdefault(algo, {})[key] = value
     missing = [k for k in ("algos", "envs", "seeds", "out") if k not in settings]
     if missing:
         raise ValueError(f"missing {', '.join(missing)} (give them as options or in the --sweep file)")
-    stray = sorted(set(overrides) - set(settings["algos"]))
-    if stray:
-        raise ValueError(f"settings for {stray}, which are not among the algos {settings['algos']}")
+    settings["overrides"] = _by_full_name(overrides, settings["algos"])
     return settings
+
+
+def parse_set(item: str) -> tuple[str, str, Any]:
+    """``(algo, key, value)`` of a ``--set ALGO:KEY=VALUE``: split at the last ``:`` before the ``=``.
+
+    So ``ALGO`` may hold colons itself (``module:attr``, ``path/algo.py:Class``); ``VALUE`` is JSON, or a
+    string where it is not.
+
+    Example:
+        >>> parse_set("examples/third_party_algorithm.py:PrefSAC:epochs=5")
+        ('examples/third_party_algorithm.py:PrefSAC', 'epochs', 5)
+        >>> parse_set("rime:reward.loss=mae")
+        ('rime', 'reward.loss', 'mae')
+    """
+    assignment, equals, value = item.partition("=")
+    algo, colon, key = assignment.rpartition(":")
+    if not (colon and equals and algo and key):
+        raise ValueError(f"bad --set {item!r}: use ALGO:KEY=VALUE, e.g. rime:reward.max_epochs=10")
+    return algo, key, _value(value)
+
+
+def _by_full_name(overrides: dict[str, dict[str, Any]], algos: list[str]) -> dict[str, dict[str, Any]]:
+    """``overrides`` keyed by the ``--algos`` names, where they were given by a report's display name."""
+    from pbrl_envs.benchmark.report import display_names
+
+    full = {short: name for name, short in display_names(algos).items()}
+    out: dict[str, dict[str, Any]] = {}
+    for algo, values in overrides.items():
+        name = algo if algo in algos else full.get(algo)
+        if name is None:
+            raise ValueError(f"settings for {algo!r}, which is not among the algos {algos}")
+        out.setdefault(name, {}).update(values)
+    return out
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -138,15 +166,25 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _status(out: Path) -> int:
-    definition = json.loads((out / "sweep.json").read_text())
-    plan = RunPlan(**definition["plan"])
-    sweep = Sweep(definition["algos"], definition["envs"], definition["seeds"], plan)
+    sweep = Sweep.load(out)
     counts: dict[str, int] = {}
     for cell in sweep.cells:
         state = cell_state(out, cell)
         counts[state] = counts.get(state, 0) + 1
         print(f"{state:<9} {cell.key}")
     print(", ".join(f"{n} {state}" for state, n in sorted(counts.items())))
+    return 0
+
+
+def _list() -> int:
+    from pbrl_envs.benchmark.registry import available_algorithms, describe, load_algorithm
+
+    for name, target in available_algorithms().items():
+        try:
+            text = describe(load_algorithm(name))
+        except Exception as error:  # noqa: BLE001  (a broken third-party package must not hide the rest)
+            text = f"(cannot load: {type(error).__name__}: {error})"
+        print(f"{name:<14} {text}  [{target}]")
     return 0
 
 
@@ -164,11 +202,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             path = write_report(args.out, seed=args.seed)
             print(f"wrote {path}")
             return 0
-        from pbrl_envs.benchmark.registry import available_algorithms
-
-        for name, target in available_algorithms().items():
-            print(f"{name:<16} {target}")
-        return 0
+        return _list()
     except (ValueError, FileNotFoundError) as error:
         print(f"pbrl-bench: error: {error}", file=sys.stderr)
         return 2

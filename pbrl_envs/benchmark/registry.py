@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import inspect
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -39,8 +40,24 @@ def available_algorithms() -> dict[str, str]:
     return dict(sorted(found.items()))
 
 
-def load_algorithm(name: str) -> AlgorithmFactory:
-    """The factory named ``name``: a registered short name or an importable ``module:attr``.
+def describe(factory: AlgorithmFactory) -> str:
+    """An algorithm's one-line description: the factory's ``description``, else its docstring's first line.
+
+    Example:
+        >>> describe(load_algorithm("sac"))
+        'Build :class:`TrueRewardSAC` (the ``sac`` entry point).'
+    """
+    text = getattr(factory, "description", None) or (inspect.getdoc(factory) or "").strip()
+    return text.splitlines()[0] if text else "(no description: give the factory a docstring)"
+
+
+def load_algorithm(name: str, root: str | Path | None = None) -> AlgorithmFactory:
+    """The factory named ``name``: a registered short name, an importable ``module:attr`` or a file.
+
+    Args:
+        name: The ``--algos`` value.
+        root: The folder a relative ``path/to/algo.py:Attr`` is found in (default: the current folder);
+            a sweep records the one it was started from.
 
     Raises:
         ValueError: If ``name`` is neither, listing the registered names.
@@ -52,9 +69,10 @@ def load_algorithm(name: str) -> AlgorithmFactory:
         raise ValueError(f"unknown algorithm {name!r}; registered: {allowed} (or give module:attr)")
     module_name, _, attr = target.rpartition(":")
     try:
-        module = (
-            _import_file(module_name) if module_name.endswith(".py") else importlib.import_module(module_name)
-        )
+        if module_name.endswith(".py"):
+            module = _import_file(Path(root or ".") / module_name)
+        else:
+            module = importlib.import_module(module_name)
     except (ImportError, OSError) as error:
         raise ValueError(f"algorithm {name!r}: cannot import module {module_name!r} ({error})") from error
     factory = module
@@ -67,9 +85,9 @@ def load_algorithm(name: str) -> AlgorithmFactory:
     return factory
 
 
-def _import_file(path: str) -> ModuleType:
+def _import_file(path: Path) -> ModuleType:
     """The module in the Python file at ``path`` (loaded once per process)."""
-    file = Path(path).resolve()
+    file = path.resolve()
     if not file.is_file():
         raise ImportError(f"no such file: {file}")
     name = f"pbrl_algorithm_{abs(hash(str(file)))}"

@@ -1,6 +1,7 @@
 """A sweep: the grid algorithms x envs x seeds under one :class:`RunPlan`, run locally or on Ray, resumable.
 
-The output folder holds ``sweep.json`` (the plan and the grid) and ``cells/{key}/`` per cell, with
+The output folder holds ``sweep.json`` (the plan, the grid and the folder relative file algorithms are
+found in, so that ``pbrl-bench status`` and ``report`` work from anywhere) and ``cells/{key}/`` per cell, with
 ``record.json`` once the cell finished (written atomically by the cell itself, so a killed sweep loses no
 finished cell) or ``error.json`` if it crashed. Running the same sweep again skips finished cells, skips
 failed ones unless ``retry_failed``, and runs the rest; the grid may grow between runs, the plan may not
@@ -84,12 +85,15 @@ class Sweep:
         envs: ``PbRL/...`` ids.
         seeds: Seeds.
         plan: What every cell shares.
+        root: The folder relative ``path/to/algo.py:Attr`` algorithms are found in (default: the current
+            folder, made absolute).
     """
 
     algos: Sequence[str]
     envs: Sequence[str]
     seeds: Sequence[int]
     plan: RunPlan = field(default_factory=RunPlan)
+    root: str | None = None
 
     def __post_init__(self) -> None:
         from gymnasium.envs.registration import registry
@@ -97,11 +101,12 @@ class Sweep:
         import pbrl_envs  # noqa: F401  (registers the ids)
         from pbrl_envs.benchmark.registry import load_algorithm
 
+        object.__setattr__(self, "root", str(Path(self.root or os.getcwd()).resolve()))
         for name, values in (("algos", self.algos), ("envs", self.envs), ("seeds", self.seeds)):
             if not values:
                 raise ValueError(f"a sweep needs at least one of {name}")
         for algo in self.algos:
-            load_algorithm(algo)
+            load_algorithm(algo, self.root)
         unknown = [e for e in self.envs if e not in registry]
         if unknown:
             raise ValueError(
@@ -115,6 +120,22 @@ class Sweep:
                     f"cells {other} and {cell} would share the folder {cell.key!r}: list each algorithm "
                     "and env once, under names that differ by more than ':' versus '-' or '/' versus '_'"
                 )
+
+    @classmethod
+    def load(cls, out: str | Path) -> Sweep:
+        """The sweep recorded in ``out/sweep.json`` (its algorithms found from its recorded root).
+
+        Raises:
+            FileNotFoundError: If ``out`` holds no sweep.
+        """
+        path = Path(out) / "sweep.json"
+        if not path.exists():
+            raise FileNotFoundError(f"{out} holds no sweep (no sweep.json)")
+        definition = json.loads(path.read_text())
+        return cls(
+            definition["algos"], definition["envs"], definition["seeds"], RunPlan(**definition["plan"]),
+            definition.get("root"),
+        )  # fmt: skip
 
     @property
     def cells(self) -> list[Cell]:
@@ -170,7 +191,7 @@ class Sweep:
         options = {"workers": workers} if backend == "local" else {
             "address": ray_address, "cpus": cpus_per_cell, "gpus": gpus_per_cell,
         }  # fmt: skip
-        for cell, result in run(todo, self.plan, out, display, **options):
+        for cell, result in run(todo, self.plan, out, self.root, display, **options):
             if result.get("status") == "finished":
                 summary.finished += 1
                 summary.errors.pop(cell.key, None)
@@ -197,7 +218,7 @@ class Sweep:
         else:
             algos, envs, seeds = list(self.algos), list(self.envs), list(self.seeds)
         (out / "cells").mkdir(parents=True, exist_ok=True)
-        write_json(path, {"algos": algos, "envs": envs, "seeds": seeds, "plan": plan})
+        write_json(path, {"algos": algos, "envs": envs, "seeds": seeds, "plan": plan, "root": self.root})
 
 
 def cell_state(out: Path, cell: Cell) -> str:
@@ -256,7 +277,7 @@ def _running(out: Path, cells: Iterable[Cell], since: float) -> int:
 
 
 def _run_local(
-    todo: list[Cell], plan: RunPlan, out: Path, display: Progress, workers: int | None
+    todo: list[Cell], plan: RunPlan, out: Path, root: str, display: Progress, workers: int | None
 ) -> Iterable[tuple[Cell, Mapping[str, Any]]]:
     threads = plan.threads or 1
     workers = workers or max(1, (os.cpu_count() or 1) // threads)
@@ -267,7 +288,7 @@ def _run_local(
     fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}  # a new process per cell
     with ProcessPoolExecutor(min(workers, len(todo)), mp_context=context, **fresh) as pool:
         futures: dict[Future, Cell] = {
-            pool.submit(run_cell_safely, cell, plan, str(_cell_dir(out, cell))): cell for cell in todo
+            pool.submit(run_cell_safely, cell, plan, str(_cell_dir(out, cell)), root): cell for cell in todo
         }
         pending = set(futures)
         while pending:
@@ -287,6 +308,7 @@ def _run_ray(
     todo: list[Cell],
     plan: RunPlan,
     out: Path,
+    root: str,
     display: Progress,
     address: str | None,
     cpus: float,
@@ -301,7 +323,7 @@ def _run_ray(
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     remote = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(run_cell_safely)
     since = time.time()
-    refs = {remote.remote(cell, plan, str(_cell_dir(out, cell))): cell for cell in todo}
+    refs = {remote.remote(cell, plan, str(_cell_dir(out, cell)), root): cell for cell in todo}
     try:
         while refs:
             ready, _ = ray.wait(list(refs), num_returns=1, timeout=2.0)
