@@ -2,6 +2,10 @@
 
 What it holds:
 
+- the fairness checks, in words: a comparison whose algorithms' labels differ by more than
+  :data:`BUDGET_TOLERANCE` on an env, a cell whose algorithm took more or fewer steps than asked, labels
+  asked beyond the budget;
+- the labels of every env and algorithm: budget, charged, asked, skipped, refused (mean over seeds);
 - final performance per env and algorithm, mean ± std over seeds (as the paper reports it);
 - IQM with a 95% stratified-bootstrap interval, per env and, where every env's metric has a known scale
   (DMControl returns / episode length, success rates / 100), aggregated over the envs;
@@ -26,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from pbrl_envs.benchmark.algorithm import DIAGNOSTIC_COLUMNS
 from pbrl_envs.benchmark.paper import MAIN_TABLE_ERROR_RATES, paper_average, paper_result
 from pbrl_envs.benchmark.stats import (
     iqm,
@@ -36,8 +41,13 @@ from pbrl_envs.benchmark.stats import (
 from pbrl_envs.benchmark.sweep import load_records
 from pbrl_envs.evaluation import is_success_metric
 
-_DIAGNOSTICS = ("trusted_frac", "flipped_frac", "trust_precision", "trust_recall", "flip_accuracy",
-                "rational_agreement", "tau_lower")  # fmt: skip
+_DIAGNOSTICS = tuple(DIAGNOSTIC_COLUMNS)
+
+BUDGET_TOLERANCE = 0.05
+"""Two algorithms' labels on an env "differ" when the smaller mean is below ``1 - BUDGET_TOLERANCE`` times
+the larger (means over seeds of the labels charged)."""
+
+_UNEQUAL = "‡"
 
 
 def _group(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
@@ -66,9 +76,12 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     algos = list(names.values())
     lines = _header(out, records)
     lines += [f"`{short}` is `{full}`." for full, short in names.items() if short != full] + [""]
-    lines += _final_table(groups, envs, algos)
+    unequal = unequal_budgets(groups, envs, algos)
+    lines += _checks(groups, envs, algos, unequal)
+    lines += _labels_table(groups, envs, algos)
+    lines += _final_table(groups, envs, algos, unequal)
     lines += _iqm_tables(groups, envs, algos, rng, repetitions)
-    lines += _improvement_table(groups, envs, algos, rng, repetitions)
+    lines += _improvement_table(groups, envs, algos, rng, repetitions, unequal)
     lines += _diagnostics_table(groups, envs, algos)
     lines += _paper_table(groups)
     lines += _paper_average_table(groups)
@@ -112,9 +125,113 @@ def _env_order(record: Mapping[str, Any]) -> tuple[str, float, str]:
     return (record["task"], record["eps_mistake"], record["teacher"])
 
 
+def labels(record: Mapping[str, Any]) -> dict[str, int | None]:
+    """A record's ``budget``, ``charged``, ``asked``, ``skipped`` and ``refused`` labels.
+
+    A record written before the runner counted them has ``None`` for the counts it lacks.
+    """
+    found = record.get("labels")
+    if found:
+        return dict(found)
+    old = {"budget": record.get("feedback_budget"), "charged": record.get("feedback_used")}
+    return {**old, "asked": None, "skipped": None, "refused": None}
+
+
+def _pbrl_algos(groups: Mapping, algos: Sequence[str]) -> list[str]:
+    """The algorithms every run of which learned from labels (not ``sac``)."""
+    return [a for a in algos if all(r["pbrl"] for (e, b), rs in groups.items() if b == a for r in rs)]
+
+
+def unequal_budgets(
+    groups: Mapping, envs: Sequence[str], algos: Sequence[str]
+) -> dict[str, dict[str, float]]:
+    """The envs whose PbRL algorithms' labels differ, with each algorithm's mean labels charged.
+
+    Differ: the smallest mean is more than :data:`BUDGET_TOLERANCE` below the largest.
+
+    Example:
+        >>> run = {"pbrl": True, "feedback_used": 100, "feedback_budget": 100}
+        >>> groups = {("E", "a"): [run], ("E", "b"): [{**run, "feedback_used": 94}]}
+        >>> unequal_budgets(groups, ["E"], ["a", "b"])
+        {'E': {'a': 100.0, 'b': 94.0}}
+        >>> unequal_budgets({**groups, ("E", "b"): [{**run, "feedback_used": 96}]}, ["E"], ["a", "b"])
+        {}
+    """
+    out = {}
+    for env in envs:
+        used = {
+            a: float(np.mean([labels(r)["charged"] or 0 for r in groups[env, a]]))
+            for a in _pbrl_algos(groups, algos) if (env, a) in groups
+        }  # fmt: skip
+        if len(used) > 1 and min(used.values()) < (1 - BUDGET_TOLERANCE) * max(used.values()):
+            out[env] = used
+    return out
+
+
+def _checks(groups: Mapping, envs: Sequence[str], algos: Sequence[str], unequal: Mapping) -> list[str]:
+    """The fairness checks, in words."""
+    lines = []
+    for env, used in unequal.items():
+        listed = ", ".join(f"{a} {n:,.0f}" for a, n in used.items())
+        lines.append(
+            f"- {_UNEQUAL} **Unequal budgets on {env}**: the labels charged (mean over seeds) are {listed}, "
+            f"more than {BUDGET_TOLERANCE:.0%} apart. These algorithms' results on this env are not a "
+            "comparison at equal feedback; the tables mark it with " + _UNEQUAL + "."
+        )
+    compared = [e for e in envs if sum((e, a) in groups for a in _pbrl_algos(groups, algos)) > 1]
+    if compared and not unequal:
+        lines.append(
+            f"- Every compared cell used the same budget: on each env, the PbRL algorithms' labels charged "
+            f"are within {BUDGET_TOLERANCE:.0%} of each other (see the labels table)."
+        )
+    for (env, algo), runs in groups.items():
+        off = [r for r in runs if r.get("total_steps") is not None and r["steps"] != r["total_steps"]]
+        if off:
+            taken = ", ".join(f"seed {r['cell']['seed']}: {r['steps']:,}" for r in off)
+            lines.append(
+                f"- **Steps**: {algo} on {env} took other than the {off[0]['total_steps']:,} env steps asked "
+                f"({taken}); its curve and final score are at the steps it took (on-policy learners round up "
+                "to whole rollouts)."
+            )
+        refused = sum(labels(r)["refused"] or 0 for r in runs)
+        if refused:
+            lines.append(
+                f"- **Refused labels**: {algo} on {env} asked {refused:,} labels beyond its budget over "
+                f"{len(runs)} seed(s); the env refused them (not charged)."
+            )
+    return ["## Fairness checks", "", *lines, ""] if lines else []
+
+
+def _labels_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
+    """Labels per env and algorithm: the mean over seeds of each count (a range where seeds differ)."""
+    keys = ("budget", "charged", "asked", "skipped", "refused")
+    rows = []
+    for env in envs:
+        for algo in algos:
+            runs = groups.get((env, algo), [])
+            if not runs:
+                continue
+            cells = [_count([labels(r)[k] for r in runs]) for k in keys]
+            name = algo if runs[0]["pbrl"] else f"{algo} †"
+            rows.append(f"| {env} | {name} | {len(runs)} | " + " | ".join(cells) + " |")
+    return ["## Labels per cell (mean over seeds)", "",
+            "Budget: what the env allowed (the run's scaled protocol); charged: every answered pair, skipped "
+            "ones included; asked: charged + refused; skipped: answered without a label; refused: asked "
+            "beyond the budget, not charged. – where a record predates the count.", "",
+            "| env | algo | seeds | budget | charged | asked | skipped | refused |",
+            "|---|---|---|---|---|---|---|---|", *rows, ""]  # fmt: skip
+
+
+def _count(values: Sequence[int | None]) -> str:
+    if any(v is None for v in values):
+        return "–"
+    low, high = min(values), max(values)
+    return f"{low:,}" if low == high else f"{np.mean(values):,.1f} ({low:,}–{high:,})"
+
+
 def _header(out: Path, records: Sequence[Mapping[str, Any]]) -> list[str]:
     plan = records[0]["plan"]
-    steps = sorted({r["steps"] for r in records})
+    steps = sorted({r.get("total_steps", r["steps"]) for r in records})
     commits = sorted({str(r["environment"].get("git_commit"))[:10] for r in records})
     protocol = records[0]["protocol"]
     return [
@@ -128,7 +245,7 @@ def _header(out: Path, records: Sequence[Mapping[str, Any]]) -> list[str]:
     ]
 
 
-def _final_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
+def _final_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str], unequal: Mapping) -> list[str]:
     lines = ["## Final performance (mean ± std over seeds)", "", "| env | " + " | ".join(algos) + " |",
              "|---|" + "---|" * len(algos)]  # fmt: skip
     for env in envs:
@@ -141,9 +258,11 @@ def _final_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> 
             mean, std = mean_and_std(np.array([r["final"] for r in runs]))
             mark = " †" if not runs[0]["pbrl"] else ""
             cells.append(f"{mean:.1f} ± {std:.1f} (n={len(runs)}){mark}")
-        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+        lines.append(f"| {env}{f' {_UNEQUAL}' if env in unequal else ''} | " + " | ".join(cells) + " |")
     if any(not r[0]["pbrl"] for r in groups.values()):
         lines += ["", "† not PbRL: trained on the true reward (the upper bound)."]
+    if unequal:
+        lines += ["", f"{_UNEQUAL} the PbRL algorithms' budgets on this env differ (see Fairness checks)."]
     return [*lines, ""]
 
 
@@ -214,9 +333,9 @@ def _uneven_seeds_note(groups: Mapping, envs: Sequence[str], algos: Sequence[str
 
 
 def _improvement_table(
-    groups: Mapping, envs: Sequence[str], algos: Sequence[str], rng, repetitions: int
+    groups: Mapping, envs: Sequence[str], algos: Sequence[str], rng, repetitions: int, unequal: Mapping
 ) -> list[str]:
-    pbrl = [a for a in algos if all(r["pbrl"] for (e, b), rs in groups.items() if b == a for r in rs)]
+    pbrl = _pbrl_algos(groups, algos)
     if len(pbrl) < 2:
         return []
     lines = ["## Probability of improvement P(X > Y), over the envs both ran, 95% intervals", "",
@@ -227,8 +346,21 @@ def _improvement_table(
             continue
         mx, my = _matrix(groups, shared, x, False), _matrix(groups, shared, y, False)
         ci = probability_of_improvement_interval(mx, my, rng, repetitions)
-        lines.append(f"| {x} | {y} | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}] | {len(shared)} |")
+        mark = f" {_UNEQUAL}" if _differ(unequal, shared, x, y) else ""
+        lines.append(f"| {x} | {y} | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark} | {len(shared)} |")
+    if any(_UNEQUAL in line for line in lines[4:]):
+        lines += ["", f"{_UNEQUAL} X and Y used budgets more than {BUDGET_TOLERANCE:.0%} apart on at least "
+                  "one of these envs: not a comparison at equal feedback."]  # fmt: skip
     return [*lines, "", *_uneven_seeds_note(groups, envs, pbrl)]
+
+
+def _differ(unequal: Mapping[str, Mapping[str, float]], envs: Sequence[str], x: str, y: str) -> bool:
+    """Whether ``x`` and ``y`` themselves are more than the tolerance apart on one of ``envs``."""
+    for env in envs:
+        used = unequal.get(env, {})
+        if x in used and y in used and min(used[x], used[y]) < (1 - BUDGET_TOLERANCE) * max(used[x], used[y]):
+            return True
+    return False
 
 
 def _diagnostics_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
@@ -270,12 +402,25 @@ def _paper_table(groups: Mapping) -> list[str]:
         rows.append(f"| {env} | {algo} | {ours} | {paper} |")
     if not rows:
         return []
+    runs = [r for (_, algo), rs in groups.items() for r in rs if paper_result(algo, r["task"], r["teacher"])]
     return ["## Next to the paper", "",
             "Not the same scale: the paper trains 2x1024 SAC networks (3x256 on Meta-World), batch 1024 "
-            "(512), for 500k-1M env steps; a `cpu`-preset run is [256, 256], batch 256, 120k steps, with the "
-            "same label budget compressed into fewer steps. Expect lower returns; compare the ordering. "
+            f"(512), for 500k-1M env steps; ours: {_our_scale(runs)}, with the label budget of each run's "
+            "protocol scaled to its steps (see the labels table). Expect lower returns; compare the "
+            "ordering. "
             "Meta-World tasks are v3 here and v2 in the paper (v3 changed some rewards and dynamics).", "",
             "| env | algo | ours | paper |", "|---|---|---|---|", *sorted(rows), ""]  # fmt: skip
+
+
+def _our_scale(runs: Sequence[Mapping[str, Any]]) -> str:
+    """The preset, steps and SAC sizes of ``runs``, from their records (each distinct one, joined by "; ")."""
+    scales = []
+    for r in runs:
+        sac = (r.get("resolved_config") or {}).get("sac") or {}
+        sizes = f", SAC {list(sac['net_arch'])}, batch {sac['batch_size']}" if "net_arch" in sac else ""
+        steps = r.get("total_steps", r["steps"])
+        scales.append(f"a `{r['plan']['preset']}`-preset run of {steps:,} env steps{sizes}")
+    return "; ".join(dict.fromkeys(scales))
 
 
 def _paper_average_table(groups: Mapping) -> list[str]:

@@ -147,7 +147,7 @@ def test_cli_errors_and_sweep_files(tmp_path, capsys):
     assert "missing seeds, out" in capsys.readouterr().err
     assert cli.main(["run", "--algos", "sac", "--envs", "PbRL/Reacher-oracle-v0", "--seeds", "0", "--out",
                      str(tmp_path), "--set", "rime:reward.max_epochs=3"]) == 2  # fmt: skip
-    assert "settings for ['rime'], which are not among the algos ['sac']" in capsys.readouterr().err
+    assert "settings for 'rime', which is not among the algos ['sac']" in capsys.readouterr().err
     assert cli.main(["run", "--algos", "sac", "--envs", "x", "--seeds", "0", "--out", str(tmp_path),
                      "--set", "sac-no-colon"]) == 2  # fmt: skip
     assert "bad --set 'sac-no-colon'" in capsys.readouterr().err
@@ -156,7 +156,11 @@ def test_cli_errors_and_sweep_files(tmp_path, capsys):
     assert cli.main(["run", "--sweep", str(bad)]) == 2
     assert "unknown key(s) ['envz']" in capsys.readouterr().err
     assert cli.main(["list"]) == 0
-    assert "sac              pbrl_envs.benchmark.sac:sac" in capsys.readouterr().out
+    listed = capsys.readouterr().out.splitlines()
+    sac = "Build :class:`TrueRewardSAC` (the ``sac`` entry point).  [pbrl_envs.benchmark.sac:sac]"
+    assert f"sac            {sac}" in listed
+    rime = next(line for line in listed if line.startswith("rime "))
+    assert rime.startswith("rime           RIME: warm start + denoising discriminator (lower and upper")
 
 
 def test_a_sweep_file_runs_like_the_options(tmp_path, capsys):
@@ -200,3 +204,136 @@ def test_the_figures_docstring_examples_run():
 
     result = doctest.testmod(figures)
     assert result.attempted > 0 and result.failed == 0
+
+
+def write_records(out: Path, records: list[dict]) -> None:
+    for record in records:
+        cell = record["cell"]
+        folder = out / "cells" / f"{cell['algo'].replace(':', '-').replace('/', '_')}__{cell['seed']}"
+        folder.mkdir(parents=True)
+        write_json(folder / "record.json", record)
+
+
+def with_labels(record: dict, charged: int, budget: int = 1000, refused: int = 0, skipped: int = 0) -> dict:
+    labels = {"budget": budget, "charged": charged, "asked": charged + refused, "skipped": skipped,
+              "refused": refused}  # fmt: skip
+    return {**record, "labels": labels, "feedback_used": charged, "total_steps": record["steps"]}
+
+
+def test_the_report_flags_a_comparison_whose_budgets_differ_by_more_than_5_percent(tmp_path):
+    # rime used 60 labels, the outside algorithm 1000 (issue 20's smoke grid before the runner set budgets).
+    records = [with_labels(fake_record("rime", "mistake0.3", 0.3, s, 500.0 + s), 60) for s in range(2)]
+    records += [with_labels(fake_record("x.py:Outside", "mistake0.3", 0.3, s, 300.0 + s), 1000, refused=40)
+                for s in range(2)]  # fmt: skip
+    write_records(tmp_path, records)
+    text = write_report(tmp_path, seed=0, repetitions=50).read_text()
+    checks = text.split("## Fairness checks")[1].split("\n## ")[0]
+    assert ("‡ **Unequal budgets on PbRL/Walker-walk-mistake0.3-v0**: the labels charged (mean over seeds) "
+            "are rime 60, Outside 1,000, more than 5% apart") in checks  # fmt: skip
+    assert "Outside on PbRL/Walker-walk-mistake0.3-v0 asked 80 labels beyond its budget" in checks
+    assert "Every compared cell used the same budget" not in text
+    assert row(text, "Final", "| PbRL/Walker-walk-mistake0.3-v0 ‡ |")
+    assert row(text, "Probability", "| rime | Outside |").endswith("‡ | 1 |")
+    assert row(text, "Labels", "| PbRL/Walker-walk-mistake0.3-v0 | Outside |") == (
+        "| PbRL/Walker-walk-mistake0.3-v0 | Outside | 2 | 1,000 | 1,000 | 1,040 | 0 | 40 |"
+    )
+
+
+@pytest.mark.parametrize(("other", "flagged"), [(951, False), (950, False), (949, True)])
+def test_the_5_percent_line(tmp_path, other, flagged):
+    records = [with_labels(fake_record("rime", "mistake0.3", 0.3, 0, 500.0), 1000),
+               with_labels(fake_record("pebble", "mistake0.3", 0.3, 0, 400.0), other)]  # fmt: skip
+    write_records(tmp_path, records)
+    text = write_report(tmp_path, seed=0, repetitions=20).read_text()
+    assert ("Unequal budgets" in text) is flagged
+    assert ("Every compared cell used the same budget" in text) is not flagged
+
+
+def test_equal_budgets_say_so_and_seeds_that_differ_show_their_range(tmp_path):
+    records = [
+        with_labels(fake_record("rime", "mistake0.3", 0.3, s, 500.0), 1000, skipped=s) for s in range(3)
+    ]
+    records += [with_labels(fake_record("pebble", "mistake0.3", 0.3, s, 400.0), 990 + s) for s in range(3)]
+    records += [with_labels(fake_record("sac", "mistake0.3", 0.3, 0, 900.0, pbrl=False), 0)]
+    write_records(tmp_path, records)
+    text = write_report(tmp_path, seed=0, repetitions=20).read_text()
+    assert "- Every compared cell used the same budget: on each env, the PbRL algorithms' labels" in text
+    assert row(text, "Labels", "| PbRL/Walker-walk-mistake0.3-v0 | pebble |") == (
+        "| PbRL/Walker-walk-mistake0.3-v0 | pebble | 3 | 1,000 | 991.0 (990–992) | 991.0 (990–992) | 0 | 0 |"
+    )
+    assert "| rime | 3 | 1,000 | 1,000 | 1,000 | 1.0 (0–2) | 0 |" in text
+    assert "| sac † | 1 |" in text and "‡" not in text  # sac asks nothing and is not compared
+
+
+def test_a_cell_whose_algorithm_took_other_than_the_steps_asked_is_flagged(tmp_path):
+    ppo = with_labels(fake_record("ppo", "mistake0.3", 0.3, 1, 500.0), 1000)
+    ppo = {**ppo, "steps": 1024, "total_steps": 1000}
+    write_records(tmp_path, [ppo, with_labels(fake_record("ppo", "mistake0.3", 0.3, 0, 400.0), 1000)])
+    text = write_report(tmp_path, seed=0, repetitions=20).read_text()
+    assert ("- **Steps**: ppo on PbRL/Walker-walk-mistake0.3-v0 took other than the 1,000 env steps asked "
+            "(seed 1: 1,024)") in text  # fmt: skip
+    assert "seed 0" not in text.split("**Steps**")[1].split("\n")[0]
+
+
+def test_the_paper_text_describes_the_preset_that_ran(tmp_path):
+    smoke = {**fake_record("rime", "mistake0.3", 0.3, 0, 50.0), "plan": {"preset": "smoke"},
+             "resolved_config": {"sac": {"net_arch": [64, 64], "batch_size": 64}}}  # fmt: skip
+    write_records(tmp_path, [smoke])
+    text = write_report(tmp_path, seed=0, repetitions=20).read_text()
+    paper = text.split("## Next to the paper")[1]
+    assert "ours: a `smoke`-preset run of 1,000 env steps, SAC [64, 64], batch 64" in paper
+    assert "`cpu`" not in paper
+
+
+def test_status_and_report_work_from_another_folder(tmp_path, monkeypatch, capsys):
+    """A sweep of a file algorithm named relative to the folder it was started from."""
+    repo = Path(__file__).resolve().parents[2]
+    algo = "tests/benchmark/bench_helpers.py:ZeroPolicy"
+    monkeypatch.chdir(repo)
+    out = tmp_path / "out"
+    assert cli.main(["run", "--algos", algo, "--envs", "PbRL/Reacher-mistake0.3-v0", "--seeds", "0",
+                     "--preset", "smoke", "--steps", "200", "--eval-every", "100", "--eval-episodes", "1",
+                     "--workers", "1", "--out", str(out), "--quiet",
+                     "--set", f"{algo}:labels=3"]) == 0  # fmt: skip
+    capsys.readouterr()
+    monkeypatch.chdir(tmp_path)  # elsewhere: the relative path no longer resolves from here
+    assert cli.main(["status", str(out)]) == 0
+    status = capsys.readouterr().out
+    assert "finished  tests_benchmark_bench_helpers.py-ZeroPolicy__PbRL_Reacher-mistake0.3-v0__seed0" in (
+        status
+    )
+    assert cli.main(["report", str(out)]) == 0 and (out / "report.md").exists()
+    assert json.loads((out / "sweep.json").read_text())["root"] == str(repo)
+    record = json.loads(next(out.glob("cells/*/record.json")).read_text())
+    assert record["algorithm_config"]["overrides"] == {"labels": 3} and record["labels"]["charged"] == 3
+    assert cli.main(["status", str(tmp_path / "nothing")]) == 2
+    assert "holds no sweep" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("item", "expected"),
+    [
+        ("path/to/algo.py:Class:key=3", ("path/to/algo.py:Class", "key", 3)),
+        ("my_pkg.mod:make:lr=1e-3", ("my_pkg.mod:make", "lr", 1e-3)),
+        ("rime:reward.max_epochs=10", ("rime", "reward.max_epochs", 10)),
+        ("rime:run.root=a=b:c", ("rime", "run.root", "a=b:c")),  # the value may hold '=' and ':'
+    ],
+)
+def test_set_splits_at_the_last_colon_before_the_equals_sign(item, expected):
+    assert cli.parse_set(item) == expected
+
+
+@pytest.mark.parametrize("bad", ["rime-no-colon=3", "rime:key", ":key=3", "rime:=3"])
+def test_a_bad_set_names_itself(bad):
+    with pytest.raises(ValueError, match=f"bad --set '{bad}': use ALGO:KEY=VALUE"):
+        cli.parse_set(bad)
+
+
+def test_set_accepts_the_report_s_short_name_of_a_file_algorithm():
+    args = cli._parser().parse_args([
+        "run", "--algos", "rime,examples/third_party_algorithm.py:PrefSAC", "--envs", "e", "--seeds", "0",
+        "--out", "o", "--set", "PrefSAC:epochs=5", "--set", "rime:reward.max_epochs=2",
+    ])  # fmt: skip
+    assert cli._settings(args)["overrides"] == {
+        "examples/third_party_algorithm.py:PrefSAC": {"epochs": 5}, "rime": {"reward.max_epochs": 2}
+    }
