@@ -2,7 +2,13 @@
 
 Scores are arrays of shape ``(runs, tasks)``: one final score per run (seed) and task. Every interval is
 a percentile interval of a *stratified* bootstrap: runs are resampled with replacement within each task,
-so every task keeps its weight. All randomness comes from the ``np.random.Generator`` passed in.
+so every task keeps its weight. All randomness comes from the ``np.random.Generator`` passed in (rliable
+draws from NumPy's global RNG, which is why this is not rliable itself).
+
+``tests/benchmark/test_stats.py`` runs rliable 1.2.0 on the same score matrices: the IQM and the
+probability of improvement equal rliable's ``metrics.aggregate_iqm`` and
+``metrics.probability_of_improvement`` to 1e-12, and the intervals equal ``library.get_interval_estimates``'
+(percentile method) within four Monte-Carlo standard errors of the bootstrap.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The statistics against values computed by hand (and against scipy where it defines the same thing)."""
+"""The statistics against values computed by hand, against scipy, and against rliable 1.2.0 itself."""
 
 from __future__ import annotations
 
@@ -81,3 +81,77 @@ def test_mismatched_tasks_are_refused():
 def test_docstring_examples_run():
     result = doctest.testmod(stats)
     assert result.attempted > 0 and result.failed == 0
+
+
+# ------------------------------------------------------------------------------ against rliable itself
+# rliable 1.2.0 (the test extra) on the same score matrices: its point estimates exactly, its intervals
+# within bootstrap error. rliable's bootstrap draws from NumPy's global RNG (``np.random.choice``), so it
+# is seeded here and the global state restored afterwards; ours takes a Generator.
+MATRICES = {
+    "5x1": np.random.default_rng(10).normal(500.0, 150.0, size=(5, 1)),
+    "10x3": np.random.default_rng(11).gamma(2.0, 100.0, size=(10, 3)),
+    "ties 8x2": np.random.default_rng(12).integers(0, 5, size=(8, 2)).astype(float),
+}
+
+
+def _rliable_interval(func, *scores, reps, seed):
+    from rliable import library
+
+    state = np.random.get_state()  # noqa: NPY002  (rliable reads the global RNG: seed it, then restore)
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        points, intervals = library.get_interval_estimates(
+            {"x": scores[0] if len(scores) == 1 else list(scores)}, func, reps=reps
+        )
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+    return float(np.squeeze(points["x"])), np.asarray(intervals["x"]).ravel()
+
+
+@pytest.mark.parametrize("name", list(MATRICES))
+def test_point_estimates_are_rliables(name):
+    from rliable import metrics
+
+    x = MATRICES[name]
+    y = x[::-1] * 0.9 + 1.0
+    assert stats.iqm(x) == pytest.approx(metrics.aggregate_iqm(x), rel=1e-12)
+    assert stats.probability_of_improvement(x, y) == pytest.approx(
+        metrics.probability_of_improvement(x, y), rel=1e-12
+    )
+    assert stats.probability_of_improvement(x, x) == metrics.probability_of_improvement(x, x) == 0.5
+
+
+def _within_bootstrap_error(ours, theirs):
+    """Our bounds over several seeds against rliable's one run: within 4 Monte-Carlo standard errors."""
+    ours = np.array([[i.low, i.high] for i in ours])
+    error = ours.std(axis=0, ddof=1) * np.sqrt(1 + 1 / len(ours))  # two independent runs' difference
+    gap = np.abs(ours.mean(axis=0) - theirs)
+    assert np.all(gap <= 4 * error + 1e-9), (ours.mean(axis=0), theirs, error)
+    return gap, error
+
+
+@pytest.mark.parametrize("name", list(MATRICES))
+def test_iqm_intervals_match_rliables_within_bootstrap_error(name):
+    from rliable import metrics
+
+    x, reps = MATRICES[name], 3000
+    point, theirs = _rliable_interval(lambda s: np.array([metrics.aggregate_iqm(s)]), x, reps=reps, seed=0)
+    ours = [stats.stratified_bootstrap(stats.iqm, x, np.random.default_rng(s), reps) for s in range(6)]
+    assert all(i.estimate == pytest.approx(point, rel=1e-12) for i in ours)
+    gap, error = _within_bootstrap_error(ours, theirs)
+    assert np.all(error < 0.05 * (x.max() - x.min()))  # the check is tight: errors small next to the data
+
+
+@pytest.mark.parametrize("name", ["5x1", "10x3"])
+def test_probability_of_improvement_intervals_match_rliables_within_bootstrap_error(name):
+    from rliable import metrics
+
+    x = MATRICES[name]
+    y = np.random.default_rng(13).permutation(x.ravel()).reshape(x.shape) * 0.95
+    point, theirs = _rliable_interval(metrics.probability_of_improvement, x, y, reps=1500, seed=1)
+    ours = [
+        stats.probability_of_improvement_interval(x, y, np.random.default_rng(s), 1500) for s in range(6)
+    ]
+    assert all(i.estimate == pytest.approx(point, rel=1e-12) for i in ours)
+    gap, error = _within_bootstrap_error(ours, theirs)
+    assert np.all(error < 0.05)
