@@ -184,7 +184,7 @@ class FeedbackConfig(_Section):
         total: Labels to ask over the run (>= 0); None: the env's whole budget (it may not exceed it).
         per_session: Labels per session; None: the env protocol's.
         every: Env steps between sessions; None: the env protocol's.
-        spread_budget: Shorten `every` so that the whole budget is asked before the run's last interval.
+        spread_budget: Budget, every and pre-training by Protocol.scaled(run.total_steps): all asked in time.
         sampling: uniform, disagreement (top ensemble std of 10x candidates) or entropy.
         candidate_factor: Candidate pairs per asked pair for disagreement and entropy sampling.
         first_session_uniform: The first session samples uniformly, whatever `sampling` says.

@@ -4,7 +4,7 @@ What it holds:
 
 - the fairness checks, in words: a comparison whose algorithms' labels differ by more than
   :data:`BUDGET_TOLERANCE` on an env, a cell whose algorithm took more or fewer steps than asked, labels
-  asked beyond the budget;
+  asked beyond the budget, cells of one env and seed that met different teacher seeds;
 - the labels of every env and algorithm: budget, charged, asked, skipped, refused (mean over seeds);
 - final performance per env and algorithm, mean ± std over seeds (as the paper reports it);
 - IQM with a 95% stratified-bootstrap interval, per env and, where every env's metric has a known scale
@@ -184,6 +184,7 @@ def _checks(groups: Mapping, envs: Sequence[str], algos: Sequence[str], unequal:
             f"- Every compared cell used the same budget: on each env, the PbRL algorithms' labels charged "
             f"are within {BUDGET_TOLERANCE:.0%} of each other (see the labels table)."
         )
+    lines += _teacher_seed_checks(groups, algos)
     for (env, algo), runs in groups.items():
         off = [r for r in runs if r.get("total_steps") is not None and r["steps"] != r["total_steps"]]
         if off:
@@ -200,6 +201,24 @@ def _checks(groups: Mapping, envs: Sequence[str], algos: Sequence[str], unequal:
                 f"{len(runs)} seed(s); the env refused them (not charged)."
             )
     return ["## Fairness checks", "", *lines, ""] if lines else []
+
+
+def _teacher_seed_checks(groups: Mapping, algos: Sequence[str]) -> list[str]:
+    """Flag a cell row (env, seed) whose PbRL algorithms met different teacher seeds (e.g. mixed commits)."""
+    seeds: dict[tuple[str, int], dict[str, Any]] = defaultdict(dict)
+    for algo in _pbrl_algos(groups, algos):
+        for (env, b), runs in groups.items():
+            for r in runs if b == algo else ():
+                seeds[(env, r["cell"]["seed"])][algo] = r.get("teacher_seed")
+    lines = []
+    for (env, seed), found in sorted(seeds.items()):
+        if len(set(found.values())) > 1:
+            listed = ", ".join(f"{a} {'unrecorded' if t is None else t}" for a, t in found.items())
+            lines.append(
+                f"- **Teacher noise**: on {env}, seed {seed}, the algorithms met different teacher seeds "
+                f"({listed}): their labels' noise differs (cells from runners of different versions?)."
+            )
+    return lines
 
 
 def _labels_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:

@@ -337,3 +337,14 @@ def test_set_accepts_the_report_s_short_name_of_a_file_algorithm():
     assert cli._settings(args)["overrides"] == {
         "examples/third_party_algorithm.py:PrefSAC": {"epochs": 5}, "rime": {"reward.max_epochs": 2}
     }
+
+
+def test_cells_of_one_row_that_met_different_teacher_noise_are_flagged(tmp_path):
+    new = {**with_labels(fake_record("rime", "mistake0.3", 0.3, 0, 500.0), 1000), "teacher_seed": 42}
+    old = with_labels(fake_record("pebble", "mistake0.3", 0.3, 0, 400.0), 1000)  # before teacher seeds
+    same = {**with_labels(fake_record("pebble", "mistake0.3", 0.3, 1, 400.0), 1000), "teacher_seed": 7}
+    write_records(tmp_path, [new, old, same, {**new, "cell": {**new["cell"], "seed": 1}, "teacher_seed": 7}])
+    text = write_report(tmp_path, seed=0, repetitions=20).read_text()
+    assert ("- **Teacher noise**: on PbRL/Walker-walk-mistake0.3-v0, seed 0, the algorithms met different "
+            "teacher seeds (pebble unrecorded, rime 42)") in text  # fmt: skip
+    assert "seed 1, the algorithms met" not in text
