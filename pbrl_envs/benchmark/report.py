@@ -310,8 +310,11 @@ def _normaliser(record: Mapping[str, Any]) -> float | None:
 def _iqm_tables(
     groups: Mapping, envs: Sequence[str], algos: Sequence[str], rng, repetitions: int
 ) -> list[str]:
-    lines = ["## IQM with 95% stratified-bootstrap intervals", "", "| env | " + " | ".join(algos) + " |",
-             "|---|" + "---|" * len(algos)]  # fmt: skip
+    lines = ["## IQM with 95% stratified-bootstrap intervals", "",
+             "rliable's interquartile mean and percentile stratified-bootstrap intervals "
+             "(`pbrl_envs.benchmark.stats`, checked against rliable 1.2.0 in `tests/benchmark/test_stats.py`"
+             ").",
+             "", "| env | " + " | ".join(algos) + " |", "|---|" + "---|" * len(algos)]  # fmt: skip
     for env in envs:
         cells = []
         for algo in algos:
