@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pbrl_envs.benchmark.cell import PRESET_SCHEDULES, RunPlan
-from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds
+from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds, recorded_cells
 
 _RUN_KEYS = {
     "algos", "envs", "seeds", "preset", "steps", "eval_every", "eval_episodes", "out", "backend", "workers",
@@ -166,9 +166,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _status(out: Path) -> int:
-    sweep = Sweep.load(out)
     counts: dict[str, int] = {}
-    for cell in sweep.cells:
+    for cell in recorded_cells(out):  # imports no algorithm: works from any folder
         state = cell_state(out, cell)
         counts[state] = counts.get(state, 0) + 1
         print(f"{state:<9} {cell.key}")

@@ -1,7 +1,7 @@
 """A sweep: the grid algorithms x envs x seeds under one :class:`RunPlan`, run locally or on Ray, resumable.
 
-The output folder holds ``sweep.json`` (the plan, the grid and the folder relative file algorithms are
-found in, so that ``pbrl-bench status`` and ``report`` work from anywhere) and ``cells/{key}/`` per cell, with
+The output folder holds ``sweep.json`` (the plan, the grid, and the folder relative file algorithms are
+found in, which the cells load them from) and ``cells/{key}/`` per cell, with
 ``record.json`` once the cell finished (written atomically by the cell itself, so a killed sweep loses no
 finished cell) or ``error.json`` if it crashed. Running the same sweep again skips finished cells, skips
 failed ones unless ``retry_failed``, and runs the rest; the grid may grow between runs, the plan may not
@@ -121,26 +121,10 @@ class Sweep:
                     "and env once, under names that differ by more than ':' versus '-' or '/' versus '_'"
                 )
 
-    @classmethod
-    def load(cls, out: str | Path) -> Sweep:
-        """The sweep recorded in ``out/sweep.json`` (its algorithms found from its recorded root).
-
-        Raises:
-            FileNotFoundError: If ``out`` holds no sweep.
-        """
-        path = Path(out) / "sweep.json"
-        if not path.exists():
-            raise FileNotFoundError(f"{out} holds no sweep (no sweep.json)")
-        definition = json.loads(path.read_text())
-        return cls(
-            definition["algos"], definition["envs"], definition["seeds"], RunPlan(**definition["plan"]),
-            definition.get("root"),
-        )  # fmt: skip
-
     @property
     def cells(self) -> list[Cell]:
         """Every cell, env-major, then algorithm, then seed."""
-        return [Cell(a, e, s) for e in self.envs for a in self.algos for s in self.seeds]
+        return grid(self.algos, self.envs, self.seeds)
 
     def run(
         self,
@@ -219,6 +203,27 @@ class Sweep:
             algos, envs, seeds = list(self.algos), list(self.envs), list(self.seeds)
         (out / "cells").mkdir(parents=True, exist_ok=True)
         write_json(path, {"algos": algos, "envs": envs, "seeds": seeds, "plan": plan, "root": self.root})
+
+
+def grid(algos: Sequence[str], envs: Sequence[str], seeds: Sequence[int]) -> list[Cell]:
+    """Every cell of ``algos`` x ``envs`` x ``seeds``, env-major, then algorithm, then seed."""
+    return [Cell(a, e, s) for e in envs for a in algos for s in seeds]
+
+
+def recorded_cells(out: str | Path) -> list[Cell]:
+    """The cells of the sweep recorded in ``out/sweep.json``.
+
+    Nothing is imported (no algorithm is loaded), so this works from any folder and after the
+    algorithms' files moved.
+
+    Raises:
+        FileNotFoundError: If ``out`` holds no sweep.
+    """
+    path = Path(out) / "sweep.json"
+    if not path.exists():
+        raise FileNotFoundError(f"{out} holds no sweep (no sweep.json)")
+    definition = json.loads(path.read_text())
+    return grid(definition["algos"], definition["envs"], definition["seeds"])
 
 
 def cell_state(out: Path, cell: Cell) -> str:
