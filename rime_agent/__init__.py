@@ -15,7 +15,6 @@ Example:
 from __future__ import annotations
 
 from rime_agent.agent import RIME
-from rime_agent.algorithms import ALGORITHMS, Algorithm
 from rime_agent.config import (
     DenoiseConfig,
     FeedbackConfig,
@@ -29,7 +28,7 @@ from rime_agent.config import (
     SURFConfig,
     WarmStartConfig,
 )
-from rime_agent.presets import PRESETS
+from rime_agent.variants import ALGORITHMS, PRESETS, Algorithm
 
 __version__ = "0.1.0"
 

@@ -1,8 +1,9 @@
-"""The named algorithm variants: RIME, PEBBLE, the ablations, the robust-training and the PbRL baselines.
+"""The factories of the named algorithm variants: RIME, PEBBLE, the ablations and the baselines.
 
 Every variant is the same agent with different switches; ``ALGORITHMS[name].overrides`` are the config
-fields it sets (dotted ``section.field`` keys). The module-level factories (``rime``, ``pebble``, ...) are
-what the ``pbrl_envs.algorithms`` entry-point group points at.
+fields it sets (dotted ``section.field`` keys; the table is data in :mod:`rime_agent.variants`, below the
+config, and re-exported here). The module-level factories (``rime``, ``pebble``, ...), which build the
+agent, are what the ``pbrl_envs.algorithms`` entry-point group points at.
 
 The paper's other PbRL baselines (SURF, RUNE, MRN; :mod:`rime_agent.baselines`) are switches on the same
 pipeline, and each combines with RIME where the two mechanisms touch different things: ``rune+rime``
@@ -19,84 +20,18 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from types import MappingProxyType
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from pbrl_envs import AlgorithmConfig
+from rime_agent.variants import ALGORITHMS
+from rime_agent.variants import Algorithm as Algorithm  # re-exported: the table's row type
 
 if TYPE_CHECKING:
     import gymnasium as gym
 
     from rime_agent.agent import RIME
     from rime_agent.config import RIMEConfig
-
-
-@dataclass(frozen=True)
-class Algorithm:
-    """One named variant.
-
-    Attributes:
-        name: The ``--algo`` value.
-        description: What it is, in one line (the paper's component table or comparison table row).
-        overrides: Config fields it sets, as ``{"section.field": value}``.
-    """
-
-    name: str
-    description: str
-    overrides: Mapping[str, Any]
-
-
-def _switches(ws: bool, lower: bool, upper: bool) -> dict[str, Any]:
-    return {"warm_start.enabled": ws, "denoise.lower_bound": lower, "denoise.upper_bound": upper}
-
-
-_PEBBLE = _switches(False, False, False)
-_RIME = _switches(True, True, True)
-_SURF, _RUNE, _MRN = {"surf.enabled": True}, {"rune.enabled": True}, {"mrn.enabled": True}
-
-_TABLE: tuple[Algorithm, ...] = (
-    Algorithm(
-        "rime",
-        "RIME: warm start + denoising discriminator (lower and upper bound)",
-        _RIME,
-    ),
-    Algorithm(
-        "pebble", "PEBBLE: RIME with all three switches off (critic reset after pre-training)", _PEBBLE
-    ),
-    Algorithm(
-        "rime-ws-only", "ablation: warm start only (component table row WS)", _switches(True, False, False)
-    ),
-    Algorithm("rime-no-ws", "ablation: no warm start (tau_lower + tau_upper)", _switches(False, True, True)),
-    Algorithm(
-        "rime-no-lower", "ablation: no lower bound (warm start + tau_upper)", _switches(True, False, True)
-    ),
-    Algorithm(
-        "rime-no-upper", "ablation: no upper bound (warm start + tau_lower)", _switches(True, True, False)
-    ),
-    Algorithm(
-        "pebble-adt", "baseline: PEBBLE + adaptive denoising training", {**_PEBBLE, "denoise.adt": True}
-    ),
-    Algorithm("pebble-mae", "baseline: PEBBLE + mean absolute error loss", {**_PEBBLE, "reward.loss": "mae"}),
-    Algorithm("pebble-tce", "baseline: PEBBLE + t-CE loss (t = 4)", {**_PEBBLE, "reward.loss": "tce"}),
-    Algorithm(
-        "pebble-ls",
-        "baseline: PEBBLE + label smoothing (r = 0.1)",
-        {**_PEBBLE, "reward.loss": "label_smoothing"},
-    ),
-    Algorithm("surf", "baseline: SURF, PEBBLE + pseudo-labels and temporal cropping", {**_PEBBLE, **_SURF}),
-    Algorithm("rune", "baseline: RUNE, PEBBLE + the ensemble-std exploration bonus", {**_PEBBLE, **_RUNE}),
-    Algorithm("mrn", "baseline: MRN, PEBBLE + the bi-level reward update", {**_PEBBLE, **_MRN}),
-    Algorithm("surf+rime", "RIME + SURF (the discriminator judges the labels, not the pseudo-labels)",
-              {**_RIME, **_SURF}),
-    Algorithm("rune+rime", "RIME + RUNE's exploration bonus", {**_RIME, **_RUNE}),
-    Algorithm("mrn+rime", "RIME + MRN (the outer loss on the discriminator's trusted, flipped labels)",
-              {**_RIME, **_MRN}),
-)  # fmt: skip
-
-ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({a.name: a for a in _TABLE})
-"""Every ``--algo`` value by name."""
 
 
 def _factory(name: str) -> Callable[..., RIME]:

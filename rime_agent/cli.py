@@ -28,9 +28,8 @@ from typing import Any, Literal
 
 import gymnasium as gym
 
-from rime_agent.algorithms import ALGORITHMS
 from rime_agent.config import SECTIONS, RIMEConfig
-from rime_agent.presets import PRESETS
+from rime_agent.variants import ALGORITHMS, PRESETS
 
 _TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 

@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, ClassVar, Literal
 
-from rime_agent.algorithms import ALGORITHMS
+from rime_agent.variants import ALGORITHMS, PRESETS
 
 Sampling = Literal["uniform", "disagreement", "entropy"]
 LossName = Literal["ce", "mae", "tce", "label_smoothing"]
@@ -433,14 +433,12 @@ class RIMEConfig:
         Raises:
             ValueError: For an unknown preset or algorithm, naming what is allowed.
         """
-        from rime_agent.presets import PRESETS
-
         if name not in PRESETS:
             raise ValueError(f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}")
         return cls(preset_name=name).override(PRESETS[name]).with_algo(algo)
 
     def with_algo(self, algo: str) -> RIMEConfig:
-        """This config with the switches of the named variant (see :mod:`rime_agent.algorithms`)."""
+        """This config with the switches of the named variant (see :mod:`rime_agent.variants`)."""
         if algo not in ALGORITHMS:
             raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(ALGORITHMS)}")
         return replace(self.override(ALGORITHMS[algo].overrides), algo=algo)

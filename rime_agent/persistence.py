@@ -1,5 +1,8 @@
 """Checkpoints (everything a killed run needs to continue) and the saved-agent file of ``RIME.save``.
 
+The functions are handed the agent (:class:`rime_agent.RIME`, which imports this module; nothing here
+imports the agent): :class:`Checkpointed` names the attributes a checkpoint reads and writes.
+
 A checkpoint folder holds ``meta.json`` (its step, sessions and labels), ``state.pt`` (networks,
 optimisers, discriminator, counters, RNG states; tensors and plain values only, so it loads with
 ``weights_only=True``), ``buffer.npz`` (the replay buffer), ``preferences.npz`` (the labelled pairs) and
@@ -11,8 +14,9 @@ charged twice.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import gymnasium as gym
 import numpy as np
@@ -23,7 +27,16 @@ from rime_agent.run_dir import RunDir
 from rime_agent.sac import load_sac_state, sac_state
 
 if TYPE_CHECKING:
-    from rime_agent.agent import RIME
+    from stable_baselines3 import SAC
+
+    from pbrl_envs import Evaluator, PbRLEnv
+    from rime_agent.baselines.surf import SURF
+    from rime_agent.buffer import PbRLReplayBuffer
+    from rime_agent.intrinsic import StateEntropyReward
+    from rime_agent.preferences import PreferenceDataset
+    from rime_agent.reward_model import RewardEnsemble
+    from rime_agent.reward_training import RewardTrainer
+    from rime_agent.timing import Timers
 
 _COUNTERS = (
     "step",
@@ -34,6 +47,48 @@ _COUNTERS = (
     "next_checkpoint",
     "env_started",
 )
+
+
+class Checkpointed(Protocol):
+    """What of the agent (:class:`rime_agent.RIME`) a checkpoint and the saved-agent file hold."""
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    seed: int
+    config: RIMEConfig
+    step: int
+    episode: int
+    sessions: int
+    feedback_asked: int
+    next_session: int
+    next_checkpoint: int
+    env_started: bool
+    obs: np.ndarray | None
+    pbrl: PbRLEnv
+    model: SAC
+    buffer: PbRLReplayBuffer
+    reward_model: RewardEnsemble
+    trainer: RewardTrainer
+    intrinsic: StateEntropyReward
+    data: PreferenceDataset
+    surf: SURF | None
+    action_rng: np.random.Generator
+    query_rng: np.random.Generator
+    critic_gen: torch.Generator
+    timers: Timers
+    evaluator: Evaluator | None
+    last_training: tuple[np.ndarray, np.ndarray] | None
+
+    def build_evaluator(self) -> Evaluator:
+        """The evaluator and its env, made on first use."""
+        ...
+
+    def set_phase(self) -> None:
+        """The replay buffer's reward hooks for the current phase."""
+        ...
+
+
+AgentT = TypeVar("AgentT", bound=Checkpointed)
 
 
 def _rng_state(rng: np.random.Generator) -> str:
@@ -48,7 +103,7 @@ def _tensors(arrays: tuple[np.ndarray, ...]) -> list[torch.Tensor]:
     return [torch.from_numpy(a) for a in arrays]
 
 
-def agent_state(agent: RIME) -> dict[str, Any]:
+def agent_state(agent: Checkpointed) -> dict[str, Any]:
     """Everything of ``agent`` that changes during training, except the buffer, labels and envs."""
     return {
         "counters": {name: int(getattr(agent, name)) for name in _COUNTERS},
@@ -68,7 +123,7 @@ def agent_state(agent: RIME) -> dict[str, Any]:
     }
 
 
-def save_checkpoint(agent: RIME, run: RunDir) -> None:
+def save_checkpoint(agent: Checkpointed, run: RunDir) -> None:
     """Write a checkpoint of ``agent`` into ``run`` (atomically: a kill leaves the previous one)."""
 
     def write(folder: Path) -> None:
@@ -84,7 +139,7 @@ def save_checkpoint(agent: RIME, run: RunDir) -> None:
     run.save_checkpoint(write)
 
 
-def load_checkpoint(agent: RIME, folder: Path) -> None:
+def load_checkpoint(agent: Checkpointed, folder: Path) -> None:
     """Restore ``agent`` (freshly built from the run's config) from a checkpoint folder."""
     state = torch.load(folder / "state.pt", weights_only=True)
     for name, value in state["counters"].items():
@@ -118,7 +173,7 @@ def load_checkpoint(agent: RIME, folder: Path) -> None:
     agent.set_phase()
 
 
-def save_model_file(agent: RIME, path: Path) -> None:
+def save_model_file(agent: Checkpointed, path: Path) -> None:
     """Write the trained agent (config, SAC, reward model) to ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.save(
@@ -134,8 +189,8 @@ def save_model_file(agent: RIME, path: Path) -> None:
     )
 
 
-def load_model_file(cls: type[RIME], path: Path, env: str | gym.Env | None = None) -> RIME:
-    """The agent saved by :func:`save_model_file`."""
+def load_model_file(cls: Callable[..., AgentT], path: Path, env: str | gym.Env | None = None) -> AgentT:
+    """The agent saved by :func:`save_model_file`, built by ``cls`` (the agent class)."""
     data = torch.load(path, weights_only=True)
     config = RIMEConfig.from_dict(json.loads(data["config"]))
     kwargs = json.loads(data["env_kwargs"]) if env is None else {}

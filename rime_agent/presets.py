@@ -1,5 +1,7 @@
 """Presets, and resolving a config's ``None`` fields from the env (its protocol and the paper's tables).
 
+The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-exported here:
+
 - ``paper``: the paper's networks, batch sizes and schedules (its SAC, PEBBLE and RIME tables, the env's
   protocol for budgets and steps): 1M steps, for a GPU machine (``run.device=auto``).
 - ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, sessions spaced so the env's whole budget is asked
@@ -19,56 +21,11 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 from pbrl_envs import Protocol, TaskSpec
 from rime_agent.config import RIMEConfig
-
-PRESETS: Mapping[str, Mapping[str, Any]] = {
-    "paper": {"run.device": "auto"},
-    "cpu": {
-        "sac.net_arch": (256, 256),
-        "sac.batch_size": 256,
-        "run.total_steps": 120_000,
-        "feedback.spread_budget": True,
-        "reward.min_epochs": 5,
-        "reward.max_epochs": 25,
-    },
-    "demo": {
-        "sac.net_arch": (256, 256),
-        "sac.batch_size": 256,
-        "run.total_steps": 15_000,
-        "pretrain.unsupervised_steps": 3000,
-        "feedback.total": 500,
-        "feedback.per_session": 100,
-        "feedback.spread_budget": True,
-        "reward.min_epochs": 3,
-        "reward.max_epochs": 10,
-        "run.eval_every": 5000,
-        "run.eval_episodes": 5,
-        "run.checkpoint_every": 5000,
-    },
-    "smoke": {
-        "sac.net_arch": (64, 64),
-        "sac.batch_size": 64,
-        "reward.hidden_dim": 64,
-        "reward.min_epochs": 1,
-        "reward.max_epochs": 3,
-        "pretrain.seed_steps": 200,
-        "pretrain.unsupervised_steps": 300,
-        "feedback.total": 60,
-        "feedback.per_session": 20,
-        "feedback.every": 400,
-        "feedback.candidate_factor": 5,
-        "run.total_steps": 2000,
-        "run.eval_every": 1000,
-        "run.eval_episodes": 2,
-        "run.checkpoint_every": 500,
-        "run.log_every": 250,
-    },
-}
-"""Each preset's overrides of the defaults (which are the paper's)."""
+from rime_agent.variants import PRESETS as PRESETS  # re-exported: the presets' overrides are data there
 
 _SAC_LEARNING_RATE = {"Walker-walk": 5e-4, "Cheetah-run": 5e-4, "Quadruped-walk": 1e-4}
 """The paper's PEBBLE table, which every PbRL method shares; other dm_control tasks use Walker's rate.

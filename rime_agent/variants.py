@@ -1,0 +1,135 @@
+"""The named override sets of the default config: the algorithm variants and the presets.
+
+Pure data, at the bottom of ``rime_agent``'s imports (it imports nothing from the package), so that
+:mod:`rime_agent.config` can validate ``algo`` and build presets without importing the agent.
+``ALGORITHMS[name].overrides`` are the config fields a variant sets and ``PRESETS[name]`` those a preset
+sets, both as dotted ``section.field`` keys. The variants' entry-point factories live in
+:mod:`rime_agent.algorithms` (above the agent), the resolution of a preset's ``None`` fields from the
+env in :mod:`rime_agent.presets`.
+
+Example:
+    >>> from rime_agent.variants import ALGORITHMS, PRESETS
+    >>> sorted(ALGORITHMS["pebble"].overrides.items())[:2]
+    [('denoise.lower_bound', False), ('denoise.upper_bound', False)]
+    >>> PRESETS["cpu"]["run.total_steps"]
+    120000
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One named variant.
+
+    Attributes:
+        name: The ``--algo`` value.
+        description: What it is, in one line (the paper's component table or comparison table row).
+        overrides: Config fields it sets, as ``{"section.field": value}``.
+    """
+
+    name: str
+    description: str
+    overrides: Mapping[str, Any]
+
+
+def _switches(ws: bool, lower: bool, upper: bool) -> dict[str, Any]:
+    return {"warm_start.enabled": ws, "denoise.lower_bound": lower, "denoise.upper_bound": upper}
+
+
+_PEBBLE = _switches(False, False, False)
+_RIME = _switches(True, True, True)
+_SURF, _RUNE, _MRN = {"surf.enabled": True}, {"rune.enabled": True}, {"mrn.enabled": True}
+
+_TABLE: tuple[Algorithm, ...] = (
+    Algorithm(
+        "rime",
+        "RIME: warm start + denoising discriminator (lower and upper bound)",
+        _RIME,
+    ),
+    Algorithm(
+        "pebble", "PEBBLE: RIME with all three switches off (critic reset after pre-training)", _PEBBLE
+    ),
+    Algorithm(
+        "rime-ws-only", "ablation: warm start only (component table row WS)", _switches(True, False, False)
+    ),
+    Algorithm("rime-no-ws", "ablation: no warm start (tau_lower + tau_upper)", _switches(False, True, True)),
+    Algorithm(
+        "rime-no-lower", "ablation: no lower bound (warm start + tau_upper)", _switches(True, False, True)
+    ),
+    Algorithm(
+        "rime-no-upper", "ablation: no upper bound (warm start + tau_lower)", _switches(True, True, False)
+    ),
+    Algorithm(
+        "pebble-adt", "baseline: PEBBLE + adaptive denoising training", {**_PEBBLE, "denoise.adt": True}
+    ),
+    Algorithm("pebble-mae", "baseline: PEBBLE + mean absolute error loss", {**_PEBBLE, "reward.loss": "mae"}),
+    Algorithm("pebble-tce", "baseline: PEBBLE + t-CE loss (t = 4)", {**_PEBBLE, "reward.loss": "tce"}),
+    Algorithm(
+        "pebble-ls",
+        "baseline: PEBBLE + label smoothing (r = 0.1)",
+        {**_PEBBLE, "reward.loss": "label_smoothing"},
+    ),
+    Algorithm("surf", "baseline: SURF, PEBBLE + pseudo-labels and temporal cropping", {**_PEBBLE, **_SURF}),
+    Algorithm("rune", "baseline: RUNE, PEBBLE + the ensemble-std exploration bonus", {**_PEBBLE, **_RUNE}),
+    Algorithm("mrn", "baseline: MRN, PEBBLE + the bi-level reward update", {**_PEBBLE, **_MRN}),
+    Algorithm("surf+rime", "RIME + SURF (the discriminator judges the labels, not the pseudo-labels)",
+              {**_RIME, **_SURF}),
+    Algorithm("rune+rime", "RIME + RUNE's exploration bonus", {**_RIME, **_RUNE}),
+    Algorithm("mrn+rime", "RIME + MRN (the outer loss on the discriminator's trusted, flipped labels)",
+              {**_RIME, **_MRN}),
+)  # fmt: skip
+
+ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({a.name: a for a in _TABLE})
+"""Every ``--algo`` value by name."""
+
+
+PRESETS: Mapping[str, Mapping[str, Any]] = {
+    "paper": {"run.device": "auto"},
+    "cpu": {
+        "sac.net_arch": (256, 256),
+        "sac.batch_size": 256,
+        "run.total_steps": 120_000,
+        "feedback.spread_budget": True,
+        "reward.min_epochs": 5,
+        "reward.max_epochs": 25,
+    },
+    "demo": {
+        "sac.net_arch": (256, 256),
+        "sac.batch_size": 256,
+        "run.total_steps": 15_000,
+        "pretrain.unsupervised_steps": 3000,
+        "feedback.total": 500,
+        "feedback.per_session": 100,
+        "feedback.spread_budget": True,
+        "reward.min_epochs": 3,
+        "reward.max_epochs": 10,
+        "run.eval_every": 5000,
+        "run.eval_episodes": 5,
+        "run.checkpoint_every": 5000,
+    },
+    "smoke": {
+        "sac.net_arch": (64, 64),
+        "sac.batch_size": 64,
+        "reward.hidden_dim": 64,
+        "reward.min_epochs": 1,
+        "reward.max_epochs": 3,
+        "pretrain.seed_steps": 200,
+        "pretrain.unsupervised_steps": 300,
+        "feedback.total": 60,
+        "feedback.per_session": 20,
+        "feedback.every": 400,
+        "feedback.candidate_factor": 5,
+        "run.total_steps": 2000,
+        "run.eval_every": 1000,
+        "run.eval_episodes": 2,
+        "run.checkpoint_every": 500,
+        "run.log_every": 250,
+    },
+}
+"""Each preset's overrides of the defaults (which are the paper's)."""
