@@ -56,9 +56,9 @@ def inner_critic(
 ) -> dict[str, torch.Tensor]:
     """The critic's parameters after one SGD step on the TD loss with rewards r_hat, as a function of psi.
 
-    The step size is the critic optimiser's current learning rate and the loss SB3's (``0.5 * sum`` of the
-    heads' MSE); the graph is kept (``create_graph``) so that gradients flow from the new parameters to the
-    reward model.
+    The step size is the critic optimiser's current learning rate and the loss the official one, the heads'
+    MSEs summed (``F.mse_loss(Q1, y) + F.mse_loss(Q2, y)``, not SB3's half of it); the graph is kept
+    (``create_graph``) so that gradients flow from the new parameters to the reward model.
     """
     critic = sac.critic
     with torch.no_grad():
@@ -70,7 +70,7 @@ def inner_critic(
     target = reward + (1.0 - batch.dones) * sac.gamma * next_v
     params = dict(critic.named_parameters())
     heads = functional_call(critic, params, (batch.observations, batch.actions))
-    td_loss = 0.5 * sum(F.mse_loss(q, target) for q in heads)
+    td_loss = sum(F.mse_loss(q, target) for q in heads)
     grads = torch.autograd.grad(td_loss, list(params.values()), create_graph=True)
     lr = critic.optimizer.param_groups[0]["lr"]  # what SB3's own critic step uses now
     return {name: p - lr * g for (name, p), g in zip(params.items(), grads, strict=True)}

@@ -288,7 +288,7 @@ def test_the_bilevel_step_moves_the_reward_parameters_downhill_on_the_outer_loss
         assert torch.equal(p, q) and p.grad is None
 
 
-def test_the_inner_step_is_sgd_on_sb3s_td_loss():
+def test_the_inner_step_is_sgd_on_the_official_summed_td_loss():
     sac, reward, batch, _, _ = _mrn_setup(1)
     with torch.random.fork_rng():
         torch.manual_seed(0)
@@ -301,7 +301,7 @@ def test_the_inner_step_is_sgd_on_sb3s_td_loss():
             1 - batch.dones
         ) * sac.gamma * (next_q - sac.log_ent_coef.exp() * logp.reshape(-1, 1))
     heads = sac.critic(batch.observations, batch.actions)
-    loss = 0.5 * sum(torch.nn.functional.mse_loss(q, target) for q in heads)
+    loss = sum(torch.nn.functional.mse_loss(q, target) for q in heads)  # train_MRN.py: no 0.5 (SB3 has it)
     grads = torch.autograd.grad(loss, list(sac.critic.parameters()))
     for (name, p), g in zip(sac.critic.named_parameters(), grads, strict=True):
         torch.testing.assert_close(new[name].detach(), p.detach() - 0.1 * g, rtol=1e-4, atol=1e-6)
