@@ -25,6 +25,10 @@ from rime_agent.variants import ALGORITHMS, PRESETS
 
 Sampling = Literal["uniform", "disagreement", "entropy"]
 LossName = Literal["ce", "mae", "tce", "label_smoothing"]
+Semantics = Literal["official", "paper"]
+"""The discriminator's semantics (:mod:`rime_agent.denoise`)."""
+OFFICIAL_RHO_EMA = 0.9
+"""The official KL statistics' EMA (``RunningMeanStd(mode='fixed', lr=0.1)``): the old value's weight."""
 TAU_UPPER = 3.0 * math.log(10.0)
 """The paper's upper bound on the KL divergence, above which a label is flipped."""
 
@@ -147,9 +151,13 @@ class RewardModelConfig(_Section):
         hidden_layers: Hidden LeakyReLU layers per member (output: tanh).
         learning_rate: Adam learning rate (shared by warm start and preference training).
         batch_size: Preference pairs per minibatch.
-        max_epochs: Most epochs in one session; None: 50 DMControl, 10 Meta-World.
-        min_epochs: Fewest epochs in one session; None: 15 DMControl, 5 Meta-World.
+        max_epochs: Most epochs in one session; None: 50 DMControl, 10 Meta-World (the official scripts').
+        min_epochs: Fewest epochs in one session; None: 17 DMControl, 7 Meta-World (the official
+            ``least_reward_update`` L of 15 and 5: its rule ``epoch > L`` counts epochs from 0).
         stop_accuracy: A session stops once training accuracy exceeds this (after min_epochs).
+        warmup_epochs: Epochs of the learning-rate warm-up, linear from 0 and stepped once per epoch over
+            the run (every variant; 0: none); None: as train_RIME.py derives it, int(sessions * L / 3 + 0.5)
+            with L = min_epochs - 2 (50 on Walker: 10 sessions, L = 15).
         loss: ce (Bradley-Terry cross-entropy), mae, tce or label_smoothing.
         tce_order: The t of the t-CE loss.
         smoothing: The r of label smoothing.
@@ -170,6 +178,7 @@ class RewardModelConfig(_Section):
     max_epochs: int | None = None
     min_epochs: int | None = None
     stop_accuracy: float = 0.98
+    warmup_epochs: int | None = None
     loss: LossName = "ce"
     tce_order: int = 4
     smoothing: float = 0.1
@@ -208,30 +217,38 @@ class DenoiseConfig(_Section):
     """RIME's denoising discriminator, and the ADT sample-selection baseline.
 
     Attributes:
-        lower_bound: Train only on trusted samples, KL < tau_lower = -ln(rho) + alpha*rho + beta_t*s_KL.
+        semantics: official (the official code's KL, rho and uncertainty term, see
+            :mod:`rime_agent.denoise`) or paper (the paper's text).
+        lower_bound: Train only on trusted samples, KL < tau_lower = -ln(rho) + alpha*rho + uncertainty.
         upper_bound: Flip the labels of samples with KL > tau_upper.
+        first_session_flips: Flip in the first session too (where the reward model is the warm-started one).
         alpha: The alpha of tau_lower.
         beta_max: beta_t at the first reward-training epoch.
         beta_min: The floor of beta_t = max(beta_min, beta_max - k*t), t in reward-training epochs.
         beta_decay: The k of beta_t; None: 1/30 DMControl, 1/300 Meta-World.
         tau_upper: The flipping threshold (the paper's 3 ln 10).
-        rho_ema: Weight of the previous rho when updating it (0: the paper's last-epoch maximum).
+        rho_ema: Weight of the previous rho when updating it; None: 0.9 official (rho += 0.1 (max - rho)),
+            0 paper (the last epoch's maximum).
+        uncertainty_cap: The official cap on tau_lower's uncertainty term beta_t * var.
         adt: Adaptive denoising training: drop the largest-loss fraction of each minibatch.
         adt_drop_max: ADT's largest drop fraction (tau_max).
         adt_drop_rate: ADT's drop-fraction growth per epoch (gamma); None: 0.003 DMControl, 0.0003 Meta-World.
     """
 
     section: ClassVar[str] = "denoise"
-    positive: ClassVar[tuple[str, ...]] = ("tau_upper",)
+    positive: ClassVar[tuple[str, ...]] = ("tau_upper", "uncertainty_cap")
     unit: ClassVar[tuple[str, ...]] = ("rho_ema", "adt_drop_max")
+    semantics: Semantics = "official"
     lower_bound: bool = True
     upper_bound: bool = True
+    first_session_flips: bool = True
     alpha: float = 0.5
     beta_max: float = 3.0
     beta_min: float = 1.0
     beta_decay: float | None = None
     tau_upper: float = TAU_UPPER
-    rho_ema: float = 0.0
+    rho_ema: float | None = None
+    uncertainty_cap: float = 3.0
     adt: bool = False
     adt_drop_max: float = 0.3
     adt_drop_rate: float | None = None
@@ -267,6 +284,9 @@ class SURFConfig(_Section):
         enabled: Train the reward model the SURF way.
         threshold: Pseudo-label threshold tau on max(p, 1 - p); None: 0.999 Cheetah and Sweep Into, else 0.99.
         unlabelled_ratio: Unlabelled pairs drawn per label asked; None: 100 DMControl, 10 Meta-World.
+        budget_epochs: The official fixed schedule: each session trains exactly
+            ceil(budget_epochs * labels / reward.batch_size) minibatches, with no early stop (the
+            official ``reward_update``); None: 1000 DMControl, 20 Meta-World; 0: the shared stopping rule.
         mu: Unlabelled pairs per labelled pair in a minibatch.
         loss_weight: Lambda, the weight of the pseudo-label loss.
         margin: Steps stored before and after each queried segment (50 + 2 x 5 = 60 steps before cropping).
@@ -279,6 +299,7 @@ class SURFConfig(_Section):
     enabled: bool = False
     threshold: float | None = None
     unlabelled_ratio: int | None = None
+    budget_epochs: int | None = None
     mu: int = 4
     loss_weight: float = 1.0
     margin: int = 5

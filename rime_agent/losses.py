@@ -77,6 +77,33 @@ def kl_divergence(targets: torch.Tensor, probs: torch.Tensor) -> torch.Tensor:
     return (ce - entropy(targets)).clamp_min(0.0)
 
 
+def ensemble_cross_entropy(logits: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """``-[y ln P + (1 - y) ln(1 - P)]`` per sample ``(N,)``, ``P`` the ensemble-mean ``P[sigma1 > sigma0]``.
+
+    The official discriminator's "KL" (``reward_model_RIME.py``): the cross-entropy of the label against
+    the members' mean probability, with no clamp. For a hard label it is the KL divergence; for a 0.5
+    label it is the KL plus ln 2. ``ln P`` is computed exactly, as the log-mean-exp of the members'
+    log-sigmoids in float64, so it stays finite where ``P`` itself rounds to 0 or 1 in float32.
+
+    Args:
+        logits: The members' Bradley-Terry logits ``(E, N)``.
+        targets: Labels ``(N,)`` in ``[0, 1]``.
+
+    Example:
+        >>> import math, torch
+        >>> logits = torch.tensor([[math.log(4.0)], [math.log(4.0)]])  # both members: P = 0.8
+        >>> round(ensemble_cross_entropy(logits, torch.tensor([1.0])).item(), 6), round(-math.log(0.8), 6)
+        (0.223144, 0.223144)
+    """
+    z = logits.double()
+    log_mean = math.log(z.shape[0])
+    log_p = torch.logsumexp(F.logsigmoid(z), dim=0) - log_mean
+    log_q = torch.logsumexp(F.logsigmoid(-z), dim=0) - log_mean
+    y = targets.double()
+    zero = torch.zeros_like(y)  # 0 * ln 0 is 0, not nan, where a label's weight is 0
+    return -(torch.where(y > 0, y * log_p, zero) + torch.where(y < 1, (1 - y) * log_q, zero))
+
+
 def adt_drop_fraction(epoch: int, rate: float, maximum: float) -> float:
     """ADT's drop fraction ``tau(t) = min(rate * t, maximum)`` at reward-training epoch ``t``."""
     return min(rate * epoch, maximum)

@@ -24,7 +24,7 @@ from __future__ import annotations
 from typing import Any
 
 from pbrl_envs import Protocol, TaskSpec
-from rime_agent.config import RIMEConfig
+from rime_agent.config import OFFICIAL_RHO_EMA, RIMEConfig
 from rime_agent.variants import PRESETS as PRESETS  # re-exported: the presets' overrides are data there
 
 _SAC_LEARNING_RATE = {"Walker-walk": 5e-4, "Cheetah-run": 5e-4, "Quadruped-walk": 1e-4}
@@ -51,6 +51,7 @@ def baseline_defaults(task: TaskSpec) -> dict[str, Any]:
     return {
         "surf.threshold": SURF_THRESHOLD.get(task.name, 0.99),
         "surf.unlabelled_ratio": 10 if task.source == "metaworld" else 100,
+        "surf.budget_epochs": 20 if task.source == "metaworld" else 1000,
         "rune.decay": RUNE_DECAY.get(task.name, 1e-4),
         "mrn.every": MRN_EVERY.get(task.name, 5000),
     }
@@ -69,7 +70,7 @@ def domain_defaults(task: TaskSpec) -> dict[str, Any]:
             "sac.learning_rate": 3e-4,
             "sac.batch_size": 512,
             "reward.max_epochs": 10,
-            "reward.min_epochs": 5,
+            "reward.min_epochs": 7,
             "denoise.beta_decay": 1 / 300,
             "denoise.adt_drop_rate": 0.0003,
         }
@@ -80,7 +81,7 @@ def domain_defaults(task: TaskSpec) -> dict[str, Any]:
         "sac.learning_rate": _SAC_LEARNING_RATE.get(task.name, 5e-4) if dmc else 3e-4,
         "sac.batch_size": 1024 if dmc else 256,
         "reward.max_epochs": 50,
-        "reward.min_epochs": 15,
+        "reward.min_epochs": 17,
         "denoise.beta_decay": 1 / 30,
         "denoise.adt_drop_rate": 0.003,
     }
@@ -115,6 +116,7 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
         "run.eval_every": protocol.eval_every,
         "run.eval_episodes": protocol.eval_episodes,
         "warm_start.reset_critic": not config.warm_start.enabled,
+        "denoise.rho_ema": OFFICIAL_RHO_EMA if config.denoise.semantics == "official" else 0.0,
     }
     for key, value in defaults.items():
         section, _, name = key.partition(".")
@@ -140,4 +142,17 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
         sessions = -(-feedback.total // feedback.per_session)
         spread = (run.total_steps - pretrain_end) // (sessions + 1) // 100 * 100
         config = config.override({"feedback.every": max(100, min(feedback.every, spread))})
-    return config
+    return _resolve_warmup(config)
+
+
+def _resolve_warmup(config: RIMEConfig) -> RIMEConfig:
+    """``reward.warmup_epochs`` as train_RIME.py derives it from the (otherwise resolved) run.
+
+    ``int(sessions * L / 3 + 0.5)`` with ``sessions = max_feedback / reward_batch`` and ``L`` the official
+    ``least_reward_update``, which is ``reward.min_epochs - 2`` here (``epoch > L`` on 0-based epochs).
+    """
+    if config.reward.warmup_epochs is not None:
+        return config
+    sessions = config.feedback.total / config.feedback.per_session
+    least = max(config.reward.min_epochs - 2, 0)
+    return config.override({"reward.warmup_epochs": int(sessions * least / 3 + 0.5)})

@@ -4,6 +4,13 @@ An epoch is one pass over the labelled pairs. With the discriminator on, it star
 over all pairs (chunked) that decides, from the ensemble-mean preference, which samples are trusted and
 which are flipped; each member then trains on its own permutation of those samples in minibatches.
 
+A session runs epochs until the stopping rule holds (training accuracy above ``stop_accuracy`` after at
+least ``min_epochs``, at most ``max_epochs``) or, with a fixed budget (SURF's official schedule),
+``ceil(budget_epochs * labels / batch_size)`` minibatches, with no early stop. The learning rate warms up
+as transformers' ``get_constant_schedule_with_warmup`` does, stepped once per epoch over the run: epoch
+``t`` (from 0) trains at ``lr * min(1, t / warmup_epochs)``, so the first epoch runs at 0. The warm start
+before the first session runs at the full rate (the official schedule is made at the first session).
+
 Example:
     >>> import numpy as np, torch
     >>> from rime_agent.denoise import Discriminator
@@ -25,6 +32,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -40,6 +48,34 @@ from rime_agent.reward_model import RewardEnsemble
 
 if TYPE_CHECKING:
     from rime_agent.config import RIMEConfig
+
+
+@dataclass(frozen=True)
+class EpochStats:
+    """One reward-training epoch: the discriminator's threshold and what it decided (``epochs.csv``)."""
+
+    epoch: int
+    """The run-wide epoch ``t`` (from 0), of beta_t and the learning-rate warm-up."""
+    tau_lower: float
+    """The epoch's tau_lower (NaN without the lower bound)."""
+    rho: float
+    """The rho in tau_lower (NaN without the discriminator)."""
+    uncertainty: float
+    """tau_lower's uncertainty term (NaN without the discriminator)."""
+    beta: float
+    """beta_t (NaN without the discriminator)."""
+    learning_rate: float
+    """The reward optimiser's learning rate in this epoch."""
+    trusted: int
+    """Samples trained on with their given label."""
+    flipped: int
+    """Samples trained on with the flipped label."""
+    accuracy: float
+    """Training accuracy on the labels trained on (hard labels only)."""
+    loss: float
+    """Mean minibatch loss."""
+    batches: int
+    """Minibatches trained."""
 
 
 @dataclass(frozen=True)
@@ -62,6 +98,28 @@ class SessionStats:
     """The last epoch's beta_t (NaN without the discriminator)."""
     drop: float
     """ADT's drop fraction in the last epoch (0 without ADT)."""
+    trajectory: tuple[EpochStats, ...] = ()
+    """Every epoch of the session, in order."""
+
+    @property
+    def tau_lower_first(self) -> float:
+        """The session's first tau_lower (NaN without epochs or the lower bound)."""
+        return self.trajectory[0].tau_lower if self.trajectory else math.nan
+
+    @property
+    def rho(self) -> float:
+        """The last epoch's rho (NaN without epochs or the discriminator)."""
+        return self.trajectory[-1].rho if self.trajectory else math.nan
+
+    @property
+    def uncertainty(self) -> float:
+        """The last epoch's uncertainty term (NaN without epochs or the discriminator)."""
+        return self.trajectory[-1].uncertainty if self.trajectory else math.nan
+
+    @property
+    def learning_rate(self) -> float:
+        """The last epoch's learning rate (NaN without epochs)."""
+        return self.trajectory[-1].learning_rate if self.trajectory else math.nan
 
 
 class RewardTrainer:
@@ -76,6 +134,11 @@ class RewardTrainer:
         max_epochs: Most epochs per session.
         min_epochs: Fewest epochs per session.
         stop_accuracy: Stop once training accuracy exceeds this (after ``min_epochs``).
+        warmup_epochs: Epochs of the linear learning-rate warm-up from 0 (0: none), counted over the run.
+        budget_epochs: With a positive value, each session trains exactly
+            ``ceil(budget_epochs * labels / batch_size)`` minibatches (passes over the data, the last cut
+            short) instead of the stopping rule (SURF's official ``reward_update``).
+        first_session_flips: Let the discriminator flip labels in the first session.
         loss: The per-sample loss (see :func:`rime_agent.losses.preference_loss`).
         tce_order: The t of t-CE.
         smoothing: The r of label smoothing.
@@ -95,6 +158,9 @@ class RewardTrainer:
         max_epochs: int = 50,
         min_epochs: int = 15,
         stop_accuracy: float = 0.98,
+        warmup_epochs: int = 0,
+        budget_epochs: int = 0,
+        first_session_flips: bool = True,
         loss: str = "ce",
         tce_order: int = 4,
         smoothing: float = 0.1,
@@ -114,8 +180,23 @@ class RewardTrainer:
         )
         self.adt, self.adt_drop_rate, self.adt_drop_max = adt, adt_drop_rate, adt_drop_max
         self.surf = surf
+        self.learning_rate, self.warmup_epochs = learning_rate, warmup_epochs
+        self.budget_epochs, self.first_session_flips = budget_epochs, first_session_flips
         self.epochs = 0
-        """Reward-training epochs so far in the run: the ``t`` of beta_t and of ADT's schedule."""
+        """Reward-training epochs so far in the run: the ``t`` of beta_t, ADT's schedule and the warm-up."""
+        self.sessions = 0
+        """Sessions that trained (ran at least one epoch) so far in the run."""
+
+    def warmup_factor(self, epoch: int) -> float:
+        """The learning rate's multiplier at run-wide epoch ``epoch``: ``min(1, epoch / warmup_epochs)``."""
+        return min(1.0, epoch / self.warmup_epochs) if self.warmup_epochs > 0 else 1.0
+
+    def _set_learning_rate(self) -> float:
+        """Set the optimiser's rate for the next epoch (``self.epochs``); returns it."""
+        rate = self.learning_rate * self.warmup_factor(self.epochs)
+        for group in self.optimizer.param_groups:
+            group["lr"] = rate
+        return rate
 
     def warm_start_step(self, obs: torch.Tensor, act: torch.Tensor, target: torch.Tensor) -> float:
         """One Adam step of ``1/2 (r_hat(s, a) - target)^2`` for every member; returns the mean loss.
@@ -133,52 +214,74 @@ class RewardTrainer:
         return float(per_member.detach().mean())
 
     def train_session(self, data: PreferenceDataset) -> SessionStats:
-        """Train until the stopping rule holds; ``data`` holds every label collected so far."""
+        """Train until the stopping rule holds or the fixed budget is spent; ``data``: every label so far."""
         n = len(data)
         nothing = np.zeros(n, dtype=bool)
         stats = SessionStats(0, math.nan, math.nan, nothing, nothing, math.nan, math.nan, 0.0)
         if n == 0:  # every label so far was skipped: no epoch runs, so the schedules (beta_t, ADT) wait
             return stats
         labels = torch.as_tensor(data.labels)
-        for epoch in range(self.max_epochs):
-            tau, beta = math.nan, math.nan
+        flip = self.first_session_flips or self.sessions > 0
+        budget = math.ceil(self.budget_epochs * n / self.batch_size) if self.budget_epochs > 0 else None
+        epochs = self.max_epochs if budget is None else budget  # a pass has at least one minibatch
+        trajectory: list[EpochStats] = []
+        for epoch in range(epochs):
+            tau = rho = uncertainty = beta = math.nan
             used, flipped, targets = torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool), labels
             if self.discriminator.active:
-                probs = torch.sigmoid(self.model.pair_logits(data.pairs)).mean(dim=0).cpu()
-                selection = self.discriminator.select(
-                    losses.kl_divergence(labels, probs), labels, self.epochs
-                )
-                used, flipped, beta = selection.used, selection.flipped, selection.beta
+                logits = self.model.pair_logits(data.pairs)
+                selection = self.discriminator.judge(logits, labels, self.epochs, flip)
+                used, flipped = selection.used, selection.flipped
+                beta, rho, uncertainty = selection.beta, selection.rho, selection.uncertainty
                 tau = selection.tau_lower if self.discriminator.use_lower else math.nan
                 targets = training_labels(labels, flipped)
-                self.discriminator.update(losses.kl_divergence(targets, probs)[used])
             drop = (
                 losses.adt_drop_fraction(self.epochs, self.adt_drop_rate, self.adt_drop_max)
                 if self.adt
                 else 0.0
             )
-            accuracy, loss, kept = self._epoch(data, used.nonzero().squeeze(1), targets, drop)
+            rate = self._set_learning_rate()
+            batches = None if budget is None else budget - sum(e.batches for e in trajectory)
+            accuracy, loss, kept, done = self._epoch(data, used.nonzero().squeeze(1), targets, drop, batches)
+            trajectory.append(
+                EpochStats(self.epochs, tau, rho, uncertainty, beta, rate, int((used & ~flipped).sum()),
+                           int(flipped.sum()), accuracy, loss, done)
+            )  # fmt: skip
             self.epochs += 1
+            self._set_learning_rate()  # as a scheduler stepped after the epoch: MRN's steps between sessions
             stats = SessionStats(epoch + 1, accuracy, loss, kept, flipped.numpy(), tau, beta, drop)
-            if accuracy > self.stop_accuracy and epoch + 1 >= self.min_epochs:
+            if budget is None and accuracy > self.stop_accuracy and epoch + 1 >= self.min_epochs:
                 break
-        return stats
+            if budget is not None and sum(e.batches for e in trajectory) >= budget:
+                break
+        self.sessions += 1
+        return dataclasses.replace(stats, trajectory=tuple(trajectory))
 
     def _epoch(
-        self, data: PreferenceDataset, index: torch.Tensor, targets: torch.Tensor, drop: float
-    ) -> tuple[float, float, np.ndarray]:
-        """One pass of every member over its own permutation of ``index``; (accuracy, loss, kept mask)."""
+        self,
+        data: PreferenceDataset,
+        index: torch.Tensor,
+        targets: torch.Tensor,
+        drop: float,
+        max_batches: int | None = None,
+    ) -> tuple[float, float, np.ndarray, int]:
+        """One pass of every member over its own permutation of ``index`` (cut after ``max_batches``).
+
+        Returns:
+            Accuracy, mean loss, the kept mask and the number of minibatches trained.
+        """
         self.model.train()
         kept = np.zeros(len(data), dtype=bool)
         m, members = len(index), self.model.ensemble_size
         if m == 0:
-            return math.nan, math.nan, kept
+            return math.nan, math.nan, kept, 0
         order = torch.stack([index[torch.randperm(m, generator=self.generator)] for _ in range(members)])
         correct = counted = 0
         total_loss, batches = 0.0, 0
         obs0, act0, obs1, act1 = data.pairs
         device = self.model.device
-        for start in range(0, m, self.batch_size):
+        starts = range(0, m, self.batch_size)
+        for start in starts if max_batches is None else starts[:max_batches]:
             idx = order[:, start : start + self.batch_size]  # (E, B)
             rows = idx.numpy()
             crop = (None, None) if self.surf is None else self.surf.crop(idx.shape, self.generator)
@@ -219,15 +322,16 @@ class RewardTrainer:
             correct, counted = correct + c, counted + k
             total_loss, batches = total_loss + float(member_loss.detach().mean()), batches + 1
         accuracy = correct / counted if counted else 1.0
-        return accuracy, total_loss / batches, kept
+        return accuracy, total_loss / batches, kept, batches
 
     def state_dict(self) -> dict[str, Any]:
-        """Model, optimiser, discriminator, epoch count and generator state."""
+        """Model, optimiser (with its warmed-up learning rate), discriminator, counts and generator state."""
         return {
             "model": self.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "discriminator": self.discriminator.state_dict(),
             "epochs": self.epochs,
+            "sessions": self.sessions,
             "generator": self.generator.get_state(),
         }
 
@@ -237,6 +341,7 @@ class RewardTrainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.discriminator.load_state_dict(state["discriminator"])
         self.epochs = int(state["epochs"])
+        self.sessions = int(state["sessions"])
         self.generator.set_state(state["generator"])
 
 
@@ -253,10 +358,15 @@ def build_reward_learner(
         obs_dim, act_dim, r.ensemble_size, r.hidden_dim, r.hidden_layers, generator=generator
     )
     discriminator = Discriminator(
-        d.alpha, d.beta_max, d.beta_min, d.beta_decay, d.tau_upper, d.lower_bound, d.upper_bound, d.rho_ema
-    )
+        d.alpha, d.beta_max, d.beta_min, d.beta_decay, d.tau_upper, d.lower_bound, d.upper_bound, d.rho_ema,
+        semantics=d.semantics, uncertainty_cap=d.uncertainty_cap,
+    )  # fmt: skip
+    budget = config.surf.budget_epochs if config.surf.enabled else 0
     trainer = RewardTrainer(
         model, discriminator, generator, r.learning_rate, r.batch_size, r.max_epochs, r.min_epochs,
-        r.stop_accuracy, r.loss, r.tce_order, r.smoothing, d.adt, d.adt_drop_rate, d.adt_drop_max, surf,
+        r.stop_accuracy, loss=r.loss, tce_order=r.tce_order, smoothing=r.smoothing, adt=d.adt,
+        adt_drop_rate=d.adt_drop_rate, adt_drop_max=d.adt_drop_max, surf=surf,
+        warmup_epochs=r.warmup_epochs or 0, budget_epochs=budget or 0,
+        first_session_flips=d.first_session_flips,
     )  # fmt: skip
     return model, trainer

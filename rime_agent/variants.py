@@ -96,8 +96,6 @@ PRESETS: Mapping[str, Mapping[str, Any]] = {
         "sac.batch_size": 256,
         "run.total_steps": 120_000,
         "feedback.spread_budget": True,
-        "reward.min_epochs": 5,
-        "reward.max_epochs": 25,
     },
     "demo": {
         "sac.net_arch": (256, 256),
@@ -119,6 +117,8 @@ PRESETS: Mapping[str, Mapping[str, Any]] = {
         "reward.hidden_dim": 64,
         "reward.min_epochs": 1,
         "reward.max_epochs": 3,
+        "reward.warmup_epochs": 4,
+        "surf.budget_epochs": 3,
         "pretrain.seed_steps": 200,
         "pretrain.unsupervised_steps": 300,
         "feedback.total": 60,

@@ -45,6 +45,40 @@ def test_presets_resolve_from_the_env_protocol_and_the_papers_tables():
     assert cpu.mrn.outer_batch == 100  # one session's labels, as the official MRN's bilevel_update
 
 
+@pytest.mark.parametrize("preset", ["paper", "cpu"])
+def test_reward_training_follows_the_official_scripts(preset):
+    # run_parallel.sh: reward_update 50 / least_reward_update 15 (DMControl), 10 / 5 (Meta-World); the stop
+    # rule `epoch > least` on 0-based epochs runs at least least + 2; train_RIME.py's warm-up is
+    # int(1/3 * max_feedback / reward_batch * least + 0.5): 50 on Walker, 333 on Button Press and Hammer
+    for env_id, epochs, warmup in [("PbRL/Walker-walk-mistake0.3-v0", (17, 50), 50),
+                                   ("PbRL/Button-press-mistake0.3-v0", (7, 10), 333),
+                                   ("PbRL/Hammer-mistake0.3-v0", (7, 10), 333)]:  # fmt: skip
+        env = gym.make(env_id).unwrapped
+        cfg = resolve(RIMEConfig.preset(preset), env.task, env.protocol, env.feedback_left)
+        assert (cfg.reward.min_epochs, cfg.reward.max_epochs) == epochs, env_id
+        assert cfg.reward.warmup_epochs == warmup, env_id
+        assert cfg.denoise.semantics == "official" and cfg.denoise.rho_ema == 0.9
+        surf = resolve(RIMEConfig.preset(preset, "surf"), env.task, env.protocol, env.feedback_left)
+        assert surf.surf.budget_epochs == (1000 if env.task.source == "dm_control" else 20)
+        assert surf.reward.warmup_epochs == warmup  # every variant that trains a reward model warms up
+
+
+def test_the_paper_semantics_and_explicit_values_resolve_as_given():
+    env = walker()
+    paper = RIMEConfig.preset("cpu").override({"denoise.semantics": "paper"})
+    assert resolve(paper, env.task, env.protocol, env.feedback_left).denoise.rho_ema == 0.0
+    given = RIMEConfig.preset("cpu").override({"reward.warmup_epochs": 7, "denoise.rho_ema": 0.5})
+    cfg = resolve(given, env.task, env.protocol, env.feedback_left)
+    assert (cfg.reward.warmup_epochs, cfg.denoise.rho_ema) == (7, 0.5)
+    half = resolve(RIMEConfig.preset("cpu").override({"feedback.total": 500}), env.task, env.protocol, 1000)
+    assert half.reward.warmup_epochs == 25  # int(5 * 15 / 3 + 0.5)
+    smoke = resolve(RIMEConfig.preset("smoke").override({"reward.warmup_epochs": None}), env.task,
+                    env.protocol, env.feedback_left)  # fmt: skip
+    assert smoke.reward.warmup_epochs == 0  # min_epochs 1: no official least_reward_update left
+    with pytest.raises(ValueError, match=r"semantics='text' is not allowed; allowed: official, paper"):
+        RIMEConfig().override({"denoise.semantics": "text"})
+
+
 def test_meta_world_gets_its_own_paper_values():
     env = gym.make("PbRL/Hammer-mistake0.3-v0").unwrapped
     cfg = resolve(RIMEConfig.preset("paper"), env.task, env.protocol, env.feedback_left)
@@ -100,7 +134,7 @@ def test_bad_values_name_the_field_and_what_is_allowed():
         cfg.override({"feedback.sampling": "random"})
     with pytest.raises(ValueError, match=r"sac.batch_size must be int or NoneType, got 2.5"):
         cfg.override({"sac.batch_size": 2.5})
-    with pytest.raises(ValueError, match=r"unknown field 'denoise.gamma'; denoise has: lower_bound"):
+    with pytest.raises(ValueError, match=r"unknown field 'denoise.gamma'; denoise has: semantics, lower_"):
         cfg.override({"denoise.gamma": 1})
     with pytest.raises(ValueError, match=r"unknown config section in 'pebble.x'; allowed: sac, pretrain"):
         cfg.override({"pebble.x": 1})

@@ -78,9 +78,10 @@ def test_pebble_training_learns_a_clean_problem():
     assert t.epochs == stats.epochs
 
 
-def test_rime_discriminator_keeps_mostly_clean_samples():
+@pytest.mark.parametrize("semantics", ["official", "paper"])
+def test_rime_discriminator_keeps_mostly_clean_samples(semantics):
     data, flip = synthetic(400, noise=0.3, seed=1)
-    t = trainer(Discriminator(), max_epochs=40, min_epochs=40)
+    t = trainer(Discriminator(semantics=semantics), max_epochs=40, min_epochs=40)
     stats = t.train_session(data)
     trusted = stats.used & ~stats.flipped
     assert (~flip[trusted]).mean() > (~flip).mean() + 0.1  # trusted set is cleaner than the data
@@ -144,6 +145,63 @@ def test_stopping_rule_respects_min_and_max_epochs():
     assert t.train_session(data).epochs == 3
 
 
+def test_learning_rate_warms_up_linearly_from_zero_once_per_epoch_over_the_run():
+    data, _ = synthetic(64)
+    t = trainer(Discriminator(), learning_rate=1e-3, warmup_epochs=4, max_epochs=3, min_epochs=3)
+    before = [p.detach().clone() for p in t.model.parameters()]
+    first = t.train_session(data)
+    rates = [e.learning_rate for e in first.trajectory]
+    assert rates == pytest.approx([0.0, 2.5e-4, 5e-4])  # transformers' constant schedule with warm-up
+    second = t.train_session(data)
+    assert [e.learning_rate for e in second.trajectory] == pytest.approx([7.5e-4, 1e-3, 1e-3])
+    assert [e.epoch for e in first.trajectory + second.trajectory] == list(range(6))
+    assert t.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)  # stepped after the last epoch
+    zero = trainer(Discriminator(), learning_rate=1e-3, warmup_epochs=4, max_epochs=1, min_epochs=1)
+    zero.train_session(data)  # one epoch at lr 0 moves nothing
+    assert all(torch.equal(a, b) for a, b in zip(before, zero.model.parameters(), strict=True))
+
+
+def test_warm_start_runs_at_the_full_rate_before_the_first_session():
+    t = trainer(Discriminator(), learning_rate=1e-3, warmup_epochs=50)
+    t.warm_start_step(torch.randn(8, 3), torch.zeros(8, 1), torch.zeros(8))
+    assert t.optimizer.param_groups[0]["lr"] == 1e-3
+
+
+def test_a_resumed_trainer_continues_the_warm_up_and_the_statistics_exactly():
+    data, _ = synthetic(64, noise=0.2)
+    whole = trainer(Discriminator(), warmup_epochs=5, max_epochs=3, min_epochs=3)
+    cut = trainer(Discriminator(), warmup_epochs=5, max_epochs=3, min_epochs=3)
+    for t in (whole, cut):
+        t.train_session(data)
+    resumed = trainer(Discriminator(), warmup_epochs=5, max_epochs=3, min_epochs=3)
+    resumed.load_state_dict(copy.deepcopy(cut.state_dict()))
+    a, b = whole.train_session(data), resumed.train_session(data)
+    assert a.trajectory == b.trajectory  # lr, tau_lower, rho, uncertainty, decisions and losses
+    assert resumed.sessions == whole.sessions == 2
+
+
+def test_a_fixed_budget_trains_its_minibatches_without_early_stop():
+    data, _ = synthetic(100)  # batch 32: 4 minibatches a pass
+    t = trainer(Discriminator(use_lower=False, use_upper=False), budget_epochs=10, stop_accuracy=0.0,
+                max_epochs=2, min_epochs=1)  # fmt: skip
+    stats = t.train_session(data)
+    # ceil(10 * 100 / 32) = 32 minibatches: 8 full passes, whatever max_epochs and the accuracy say
+    assert sum(e.batches for e in stats.trajectory) == 32 and stats.epochs == 8
+    data, _ = synthetic(70)  # 3 minibatches a pass; ceil(10 * 70 / 32) = 22: 7 passes and one of 1
+    stats = trainer(Discriminator(use_lower=False, use_upper=False), budget_epochs=10).train_session(data)
+    assert [e.batches for e in stats.trajectory] == [3] * 7 + [1]
+
+
+def test_first_session_flips_can_be_turned_off():
+    data, _ = synthetic(64)
+    data.labels[:] = 1.0 - data.labels  # every label wrong: a trained model flips many of them
+    flips = trainer(Discriminator(tau_upper=0.5), max_epochs=5, min_epochs=5)
+    assert any(e.flipped for e in flips.train_session(data).trajectory)
+    t = trainer(Discriminator(tau_upper=0.5), max_epochs=5, min_epochs=5, first_session_flips=False)
+    assert not any(e.flipped for e in t.train_session(data).trajectory)
+    assert t.sessions == 1 and any(e.flipped for e in t.train_session(data).trajectory)
+
+
 def test_warm_start_regresses_the_target():
     g = torch.Generator().manual_seed(0)
     t = RewardTrainer(
@@ -163,7 +221,7 @@ def test_trainer_state_round_trip():
     a.train_session(data)
     b = trainer(Discriminator(), max_epochs=2, min_epochs=2)
     b.load_state_dict(copy.deepcopy(a.state_dict()))  # as if through a file: no shared tensors
-    assert b.epochs == a.epochs and b.discriminator.rho == a.discriminator.rho
+    assert b.epochs == a.epochs and b.discriminator.rho == a.discriminator.rho and b.sessions == 1
     sa, sb = a.train_session(data), b.train_session(data)
     assert sa.loss == pytest.approx(sb.loss)
 
