@@ -336,13 +336,23 @@ class RIME:
         row = {
             "session": self.sessions, "step": self.step, "asked": len(feedback), "sampling": sampling,
             "skipped": int(np.isnan(feedback.labels).sum()), "labels": len(self.data), "epochs": stats.epochs,
-            "loss": stats.loss, "rho": math.nan if (rho := self.trainer.discriminator.rho) is None else rho,
-            "s_kl": self.trainer.discriminator.s_kl, "adt_drop": stats.drop,
+            "loss": stats.loss, "adt_drop": stats.drop, **self._spread(),
             **session_diagnostics(self.pbrl, self.data, stats, probs), **self._baseline_diagnostics(),
         }  # fmt: skip
         if self.run is not None:
             self.run.sessions.append(row)
             self.run.scalars("session", self.step, row)
+            for epoch in stats.trajectory:
+                self.run.epochs.append(
+                    {"session": self.sessions, "step": self.step, **dataclasses.asdict(epoch)}
+                )
+
+    def _spread(self) -> dict[str, float]:
+        """The discriminator's KL spread statistic: ``s_kl`` (paper) or ``kl_var`` (official)."""
+        disc = self.trainer.discriminator
+        if not disc.active:
+            return {}
+        return {"kl_var": disc.stats.var} if disc.semantics == "official" else {"s_kl": disc.s_kl}
 
     def _baseline_diagnostics(self) -> dict[str, Any]:
         """SURF's confident fraction, RUNE's bonus weight (columns only for the baselines that are on)."""

@@ -55,7 +55,9 @@ def session_diagnostics(
         probs: float ``(N,)``: the trained ensemble's mean ``P[sigma1 > sigma0]`` for every pair.
 
     Returns:
-        ``tau_lower``, ``beta``, ``trusted_frac``, ``flipped_frac``, ``train_accuracy``,
+        The threshold's last and first values in the session (``tau_lower``, ``tau_lower_first``), the
+        last epoch's ``rho``, ``uncertainty`` (tau_lower's uncertainty term), ``beta`` and
+        ``learning_rate``, then ``trusted_frac``, ``flipped_frac``, ``train_accuracy``,
         ``rational_agreement`` (the model's preferences vs the noise-free labels, ties left out),
         ``label_noise`` (corrupted share of the stored labels), ``trust_precision``, ``trust_recall`` and
         ``flip_accuracy``.
@@ -70,7 +72,11 @@ def session_diagnostics(
     n = max(len(data), 1)
     return {
         "tau_lower": stats.tau_lower,
+        "tau_lower_first": stats.tau_lower_first,
+        "rho": stats.rho,
+        "uncertainty": stats.uncertainty,
         "beta": stats.beta,
+        "learning_rate": stats.learning_rate,
         "trusted_frac": float(trusted.sum() / n),
         "flipped_frac": float(stats.flipped.sum() / n),
         "train_accuracy": stats.accuracy,

@@ -7,6 +7,7 @@ Layout::
       metrics.csv        training metrics every run.log_every steps
       evaluations.csv    the evaluation metric every run.eval_every steps
       sessions.csv       per-session diagnostics
+      epochs.csv         per reward-training epoch: the discriminator's threshold trajectory
       tb/                TensorBoard event files
       checkpoint/        the latest checkpoint (written to checkpoint.tmp/, then swapped in)
       model.pt           the final agent (RIME.load)
@@ -34,9 +35,13 @@ METRIC_COLUMNS = (
 EVAL_COLUMNS = ("step", "metric", "value")
 SESSION_COLUMNS = (
     "session", "step", "asked", "skipped", "labels", "sampling", "epochs", "loss", "train_accuracy",
-    "tau_lower", "rho", "s_kl", "beta", "adt_drop", "trusted_frac", "flipped_frac", "rational_agreement",
-    "label_noise", "trust_precision", "trust_recall", "flip_accuracy", "surf_confident", "surf_unlabelled",
-    "rune_beta",
+    "tau_lower", "tau_lower_first", "rho", "uncertainty", "s_kl", "kl_var", "beta", "learning_rate",
+    "adt_drop", "trusted_frac", "flipped_frac", "rational_agreement", "label_noise", "trust_precision",
+    "trust_recall", "flip_accuracy", "surf_confident", "surf_unlabelled", "rune_beta",
+)  # fmt: skip
+EPOCH_COLUMNS = (
+    "session", "step", "epoch", "tau_lower", "rho", "uncertainty", "beta", "learning_rate", "trusted",
+    "flipped", "accuracy", "loss", "batches",
 )  # fmt: skip
 CHECKPOINT = "checkpoint"
 
@@ -91,8 +96,9 @@ class RunDir:
         self.metrics = CsvLog(self.path / "metrics.csv", METRIC_COLUMNS)
         self.evaluations = CsvLog(self.path / "evaluations.csv", EVAL_COLUMNS)
         self.sessions = CsvLog(self.path / "sessions.csv", SESSION_COLUMNS)
+        self.epochs = CsvLog(self.path / "epochs.csv", EPOCH_COLUMNS)
         if resume_step is not None:
-            for log in (self.metrics, self.evaluations, self.sessions):
+            for log in (self.metrics, self.evaluations, self.sessions, self.epochs):
                 log.truncate(resume_step)
         self.writer = None
         if tensorboard:

@@ -191,6 +191,13 @@ def test_surf_stores_the_queried_segment_with_its_margin_and_draws_unlabelled_pa
         np.testing.assert_array_equal(obs0[i, 0], agent.buffer.observations[where[int(start) - margin], 0])
     assert len(agent.surf.pool) > 0.5 * agent.feedback_asked * agent.config.surf.unlabelled_ratio
     assert 0.0 <= agent.surf.confident <= 1.0
+    # the official fixed budget (the smoke preset's 3 passes): ceil(3 * labels / 128) minibatches a session
+    budget, batch = agent.config.surf.budget_epochs, agent.config.reward.batch_size
+    trained = {}
+    for row in agent.run.epochs.rows():
+        trained[row["session"]] = trained.get(row["session"], 0) + int(row["batches"])
+    expected = {r["session"]: math.ceil(budget * int(r["labels"]) / batch) for r in agent.run.sessions.rows()}
+    assert budget == 3 and trained == expected and len(expected) == 3
 
 
 # --------------------------------------------------------------------------------------------- RUNE

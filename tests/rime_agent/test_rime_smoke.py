@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -76,6 +78,21 @@ def test_smoke_preset_writes_the_whole_run_directory(tmp_path):
         assert column in header
     evaluations = (tmp_path / "evaluations.csv").read_text().splitlines()
     assert [row.split(",")[0] for row in evaluations[1:]] == ["1000", "2000"]
+    # the threshold's trajectory: every epoch in epochs.csv, first and last per session in sessions.csv
+    with (tmp_path / "epochs.csv").open(newline="") as f:
+        epochs = list(csv.DictReader(f))
+    with (tmp_path / "sessions.csv").open(newline="") as f:
+        sessions = list(csv.DictReader(f))
+    assert len(epochs) == sum(int(r["epochs"]) for r in sessions)
+    assert [int(r["epoch"]) for r in epochs] == list(range(len(epochs)))
+    first = epochs[0]  # official semantics: rho 0 and var 1, so -ln(1e-8) + min(3 * 1, 3); warm-up from 0
+    assert float(first["tau_lower"]) == pytest.approx(-math.log(1e-8) + 3.0, rel=1e-5)
+    assert [float(first[k]) for k in ("rho", "uncertainty", "learning_rate")] == [0.0, 3.0, 0.0]
+    for row in sessions:
+        mine = [e for e in epochs if e["session"] == row["session"]]
+        assert row["tau_lower_first"] == mine[0]["tau_lower"] and row["tau_lower"] == mine[-1]["tau_lower"]
+        assert row["rho"] == mine[-1]["rho"] and row["uncertainty"] == mine[-1]["uncertainty"]
+        assert float(row["kl_var"]) > 0
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["seed"] == 0 and config["config"]["feedback"]["total"] == 60
     assert agent.pbrl.feedback_used == 60
