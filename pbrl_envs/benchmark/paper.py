@@ -12,6 +12,8 @@ Example:
     PaperResult(mean=741.0, std=139.0, runs=5, table='the component-analysis table')
     >>> paper_average("surf", "Walker-walk")
     PaperResult(mean=211.28, std=195.25, runs=10, table='the main table (mean over 5 error rates)')
+    >>> TAU_LOWER_CONVERGED["Walker-walk"]
+    0.972
 """
 
 from __future__ import annotations
@@ -108,3 +110,8 @@ for _algo, _v in (
 def paper_average(algo: str, task: str) -> PaperResult | None:
     """The main table's result (mean over the mistake teacher's five error rates) or ``None``."""
     return _AVERAGES.get((algo, task))
+
+
+TAU_LOWER_CONVERGED: dict[str, float] = {"Walker-walk": 0.972, "Button-press": 0.711}
+"""The convergence value of RIME's tau_lower per task, from the paper's fixed-lower-bound comparison
+(appendix: "the convergence value of tau_lower in RIME are 0.972 and 0.711 for Walker and Button-press")."""

@@ -8,6 +8,8 @@ What it holds:
 - the probability of improvement between every pair of PbRL algorithms, with its interval (rliable's
   definitions, :mod:`pbrl_envs.benchmark.stats`);
 - the denoising diagnostics of the algorithms that report them (mean over sessions and seeds);
+- the last session's lower threshold ``tau_lower`` of every cell that reports one, next to the paper's
+  convergence value (0.972 on Walker);
 - the paper's numbers next to ours for the cells it reports, with the difference in scale spelled out;
 - ``curves.png`` (a row per task, a column per teacher, laid out like the paper's figures) and
   ``final_vs_error_rate.png``.
@@ -26,7 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from pbrl_envs.benchmark.paper import MAIN_TABLE_ERROR_RATES, paper_average, paper_result
+from pbrl_envs.benchmark.paper import (
+    MAIN_TABLE_ERROR_RATES,
+    TAU_LOWER_CONVERGED,
+    paper_average,
+    paper_result,
+)
 from pbrl_envs.benchmark.stats import (
     iqm,
     mean_and_std,
@@ -70,6 +77,7 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     lines += _iqm_tables(groups, envs, algos, rng, repetitions)
     lines += _improvement_table(groups, envs, algos, rng, repetitions)
     lines += _diagnostics_table(groups, envs, algos)
+    lines += _threshold_table(groups, envs, algos)
     lines += _paper_table(groups)
     lines += _paper_average_table(groups)
     from pbrl_envs.benchmark.figures import plot_curves, plot_final_vs_error_rate
@@ -255,6 +263,41 @@ def _diagnostics_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str
             "`feedback_log()`).", "",
             "| env | algo | sessions | " + " | ".join(_DIAGNOSTICS) + " |",
             "|---|---|---|" + "---|" * len(_DIAGNOSTICS), *rows, ""]  # fmt: skip
+
+
+def last_tau_lower(record: Mapping[str, Any]) -> float | None:
+    """The ``tau_lower`` of the last feedback session of a record that reports one (else ``None``).
+
+    Example:
+        >>> last_tau_lower({"diagnostics": {"sessions": [{"tau_lower": 2.1}, {"tau_lower": 0.9}]}})
+        0.9
+        >>> last_tau_lower({"diagnostics": {"sessions": [{"tau_lower": None}]}}) is None
+        True
+    """
+    sessions = (record.get("diagnostics") or {}).get("sessions", [])
+    values = [s["tau_lower"] for s in sessions if isinstance(s.get("tau_lower"), (int, float))]
+    return float(values[-1]) if values else None
+
+
+def _threshold_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
+    """The last session's tau_lower of every cell with a lower bound, per seed, against the paper's."""
+    rows = []
+    for env in envs:
+        for algo in algos:
+            runs = groups.get((env, algo), [])
+            values = [v for v in (last_tau_lower(r) for r in runs) if v is not None]
+            if not values:
+                continue
+            paper = TAU_LOWER_CONVERGED.get(runs[0]["task"])
+            seeds = ", ".join(f"{v:.3f}" for v in values)
+            rows.append(f"| {env} | {algo} | {np.median(values):.3f} | {seeds} | "
+                        f"{'–' if paper is None else f'{paper:g}'} |")  # fmt: skip
+    if not rows:
+        return []
+    return ["## Lower threshold tau_lower at the last feedback session", "",
+            "Per seed (in seed order) and their median; the paper's convergence value is from its "
+            "fixed-lower-bound comparison (0.972 Walker, 0.711 Button Press).", "",
+            "| env | algo | median | per seed | paper |", "|---|---|---|---|---|", *rows, ""]  # fmt: skip
 
 
 def _paper_table(groups: Mapping) -> list[str]:

@@ -23,7 +23,8 @@ def fake_record(algo: str, teacher: str, eps: float, seed: int, final: float, pb
         "feedback_used": 100 if pbrl else 0, "feedback_budget": 1000, "task": "Walker-walk",
         "suite": "dm_control", "episode_length": 1000, "teacher": teacher, "eps_mistake": eps,
         "plan": {"preset": "cpu"}, "protocol": {"eval_every": 500, "eval_episodes": 10},
-        "diagnostics": {"sessions": [{"trusted_frac": 0.5 + 0.1 * seed, "trust_precision": 0.8}]}
+        "diagnostics": {"sessions": [{"trusted_frac": 0.5 + 0.1 * seed, "trust_precision": 0.8,
+                                      "tau_lower": 3.0}, {"tau_lower": 0.9 + 0.1 * seed}]}
         if algo == "rime" else None,
         "environment": {"git_commit": "0123456789abcdef"},
     }  # fmt: skip
@@ -88,12 +89,20 @@ def test_iqm_and_probability_of_improvement_match_hand_values(report):
 
 def test_diagnostics_and_the_paper_numbers(report):
     _, text = report
-    assert row(text, "Denoising", "| PbRL/Walker-walk-mistake0.3-v0 | rime | 4 | 0.650 |")  # trusted_frac
+    assert row(text, "Denoising", "| PbRL/Walker-walk-mistake0.3-v0 | rime | 8 | 0.650 |")  # trusted_frac
     line = row(text, "Next to the paper", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
     assert "675.0 ± 170.8 (4 seeds, preset cpu, 1,000 steps)" in line
     assert "741 ± 139 (5 runs, the component-analysis table)" in line
     assert "749 ± 123" in row(text, "Next to the paper", "| PbRL/Walker-walk-mistake0.1-v0 | pebble |")
     assert paper.paper_result("sac", "Walker-walk", "mistake0.1") is None
+
+
+def test_the_last_sessions_tau_lower_against_the_papers_convergence_value(report):
+    _, text = report
+    # seeds 0-3 end at 0.9, 1.0, 1.1, 1.2 (their first sessions' 3.0 is not the last): median 1.05
+    line = row(text, "Lower threshold", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
+    assert line == "| PbRL/Walker-walk-mistake0.3-v0 | rime | 1.050 | 0.900, 1.000, 1.100, 1.200 | 0.972 |"
+    assert "| pebble |" not in text.split("## Lower threshold")[1].split("\n## ")[0]  # reports none
 
 
 def test_the_paper_main_table_next_to_our_pooled_mistake_cells(report):
