@@ -13,6 +13,9 @@ What SURF adds to PEBBLE (as in the official code, ``reward_model_semi_dataaug.p
   Each member pseudo-labels with its own prediction on the uncropped central window, and ``mask`` keeps
   the pairs with ``max(p, 1 - p) >= tau`` (:func:`pseudo_labels`). The mean runs over the whole
   unlabelled batch, so unconfident pairs count as zeros.
+- Each session trains a fixed number of minibatches, ``ceil(budget_epochs * labels / 128)``, with no
+  early stop (``train_SURF.py``; ``surf.budget_epochs`` is the run script's ``reward_update``, 1000 on
+  DMControl and 20 on Meta-World); :class:`rime_agent.reward_training.RewardTrainer` runs it.
 
 Example:
     >>> import torch

@@ -247,3 +247,26 @@ def test_reset_critic_reinitialises_from_the_generator():
     )
     assert model.critic.optimizer.state == {} or not model.critic.optimizer.state
     assert all(p.abs().max() < 1.0 for p in model.critic.parameters())
+
+
+def test_build_reward_learner_hands_the_config_to_the_trainer_and_discriminator():
+    import gymnasium as gym
+
+    from rime_agent import RIMEConfig
+    from rime_agent.presets import resolve
+    from rime_agent.reward_training import build_reward_learner
+
+    env = gym.make("PbRL/Walker-walk-mistake0.3-v0").unwrapped
+    for algo, budget in (("rime", 0), ("surf", 1000)):
+        config = RIMEConfig.preset("cpu", algo).override({"denoise.first_session_flips": False})
+        config = resolve(config, env.task, env.protocol, env.feedback_left)
+        _, t = build_reward_learner(config, 3, 1, torch.Generator().manual_seed(0))
+        assert (t.warmup_epochs, t.budget_epochs, t.min_epochs, t.max_epochs) == (50, budget, 17, 50)
+        assert t.first_session_flips is False
+        d = t.discriminator
+        assert (d.semantics, d.rho_ema, d.uncertainty_cap) == ("official", 0.9, 3.0)
+        assert d.stats.rate == pytest.approx(0.1)
+    paper = resolve(RIMEConfig.preset("cpu").override({"denoise.semantics": "paper"}), env.task, env.protocol,
+                    env.feedback_left)  # fmt: skip
+    _, t = build_reward_learner(paper, 3, 1, torch.Generator().manual_seed(0))
+    assert (t.discriminator.semantics, t.discriminator.rho_ema, t.discriminator.rho) == ("paper", 0.0, None)
