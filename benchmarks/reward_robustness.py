@@ -4,19 +4,25 @@
    snapshots of a ground-truth SAC run (trained once on the true reward and cached, as actor weights in
    ``.npz``, under ``--cache``; rollouts add seeded Gaussian action noise). Episodes are split 2:1 into a
    training pool (queries are drawn from it) and a held-out pool.
-2. The mistake teacher at each ``--eps`` labels uniformly drawn training pairs, keyed on the pair (the
-   same pair gets the same label from every method).
+2. The mistake teacher at each ``--eps`` labels uniformly drawn training pairs. The pairs, the held-out
+   pairs, the weight initialisation and the teacher's noise draws are keyed on the seed alone, so every
+   eps column and every method meets the same pairs (a pair is corrupted at eps 0.1 only if it is at 0.3).
 3. Each method's reward ensemble is trained exactly as the agent trains it (``build_reward_learner`` and
-   ``RewardTrainer.train_session``, the ``cpu`` preset's reward settings resolved for the task), over
-   feedback sessions of ``--per-session`` labels: CE (PEBBLE), RIME's discriminator (``rime-no-ws``: warm
-   start needs the RL pre-training, so it is not part of this benchmark), ADT, MAE, t-CE and LS.
+   ``RewardTrainer.train_session``, the ``cpu`` preset's reward settings resolved for the task and for
+   ``--labels`` labels in sessions of ``--per-session``: the official epochs and learning-rate warm-up):
+   CE (PEBBLE), RIME's discriminator alone (``rime-no-ws``; warm start needs the RL pre-training) under
+   the official and the paper's semantics and without first-session flips, ADT, MAE, t-CE and LS.
 4. Reported per task, eps and method, over ``--seeds``: agreement with the rational labels on held-out
-   pairs (ties left out), the Spearman correlation of predicted and true held-out segment returns, and,
-   for the sample-selection methods (RIME, ADT), the precision and recall of their corruption detection
-   in the last session (flagged = not trained on with its given label).
+   pairs (ties left out), the same on the held-out pairs with a clear return gap (at least ``--clear-gap``
+   standard deviations of the held-out segment returns apart), the Spearman correlation of predicted and
+   true held-out segment returns, and, for the sample-selection methods (RIME, ADT), the precision and
+   recall of their corruption detection in the last session (flagged = not trained on with its label).
 
-    python benchmarks/reward_robustness.py --out benchmarks/results/reward_robustness
+    python benchmarks/reward_robustness.py --out benchmarks/results/reward_robustness_official  # the grid
     python benchmarks/reward_robustness.py --tasks Walker-walk --seeds 0 --eps 0 0.3 --out /tmp/rr  # quick
+
+``benchmarks/results/reward_robustness/`` holds the first grid (issue 4: 500 labels, width 64, at most 10
+epochs a session, the paper semantics, pairs keyed on seed and eps); its command is in its ``table.md``.
 """
 
 from __future__ import annotations
@@ -41,16 +47,24 @@ from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
 from rime_agent.reward_training import build_reward_learner
 
-METHODS = {
-    "CE (PEBBLE)": "pebble",
-    "RIME": "rime-no-ws",
-    "ADT": "pebble-adt",
-    "MAE": "pebble-mae",
-    "t-CE": "pebble-tce",
-    "LS": "pebble-ls",
+METHODS: dict[str, tuple[str, dict[str, object]]] = {
+    "CE (PEBBLE)": ("pebble", {}),
+    "RIME (official)": ("rime-no-ws", {}),
+    "RIME (paper)": ("rime-no-ws", {"denoise.semantics": "paper"}),
+    "RIME (official, no first-session flips)": ("rime-no-ws", {"denoise.first_session_flips": False}),
+    "ADT": ("pebble-adt", {}),
+    "MAE": ("pebble-mae", {}),
+    "t-CE": ("pebble-tce", {}),
+    "LS": ("pebble-ls", {}),
 }
-"""Report name -> the rime_agent algorithm whose reward learning it is."""
-SELECTION = ("RIME", "ADT")
+"""Report name -> the rime_agent algorithm whose reward learning it is, and its config overrides."""
+
+
+def is_selection(method: str) -> bool:
+    """Whether ``method`` selects samples (RIME's discriminators, ADT): its detection is reported."""
+    return method.startswith("RIME") or method == "ADT"
+
+
 SNAPSHOT_STEPS = (3000, 8000, 20000)
 """Ground-truth SAC snapshots (env steps); with the random policy, four levels of quality."""
 
@@ -165,21 +179,41 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
 
 
 @functools.cache
-def reward_config(task: str, algo: str, overrides: tuple[tuple[str, object], ...]) -> RIMEConfig:
-    """The ``cpu`` preset of ``algo`` resolved for ``task``, with ``overrides`` (made once per pair)."""
+def reward_config(
+    task: str, algo: str, labels: int, per_session: int, overrides: tuple[tuple[str, object], ...]
+) -> RIMEConfig:
+    """The ``cpu`` preset of ``algo`` with ``overrides``, resolved for ``task`` and the benchmark's labels.
+
+    The labels and sessions are the benchmark's, so what depends on them (the learning-rate warm-up) is
+    derived as for an agent that asks ``labels`` labels in sessions of ``per_session``.
+    """
     env = gym.make(pbrl_envs.env_id(task, "oracle")).unwrapped
-    config = resolve(RIMEConfig.preset("cpu", algo), env.task, env.protocol, env.feedback_left)
+    config = RIMEConfig.preset("cpu", algo).override(
+        {"feedback.total": labels, "feedback.per_session": per_session, **dict(overrides)}
+    )
+    config = resolve(config, env.task, env.protocol, labels)
     env.close()
-    return config.override(dict(overrides))
+    return config
+
+
+def agreement(predicted: np.ndarray, true: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Share of the pairs ``(a[i], b[i])`` with different true returns that ``predicted`` orders right."""
+    decided = true[a] != true[b]
+    return float(((predicted[a] > predicted[b]) == (true[a] > true[b]))[decided].mean())
 
 
 def train_and_score(
-    pool: Pool, task: str, algo: str, eps: float, seed: int, labels: int, per_session: int,
-    held_out_pairs: int, overrides: dict,
+    pool: Pool, task: str, method: str, eps: float, seed: int, labels: int, per_session: int,
+    held_out_pairs: int, overrides: dict, clear_gap: float = 0.5,
 ) -> dict[str, float]:  # fmt: skip
-    """Train one method's reward model on ``labels`` noisy labels and score it on held-out data."""
-    config = reward_config(task, algo, tuple(sorted(overrides.items())))
-    streams = np.random.SeedSequence([seed, int(eps * 1000)]).spawn(3)
+    """Train one method's reward model on ``labels`` noisy labels and score it on held-out data.
+
+    Everything random is keyed on ``seed`` alone (pairs, initialisation, the teacher's draws), so the
+    methods and the eps columns of one seed share their pairs.
+    """
+    algo, own = METHODS[method]
+    config = reward_config(task, algo, labels, per_session, tuple(sorted({**overrides, **own}.items())))
+    streams = np.random.SeedSequence(seed).spawn(3)
     rng = np.random.default_rng(streams[0])
     generator = torch.Generator().manual_seed(int(streams[1].generate_state(1)[0]))
     teacher = pbrl_envs.make_teacher("oracle" if eps == 0 else f"mistake{eps:g}", seed=streams[2])
@@ -204,15 +238,17 @@ def train_and_score(
     predicted = predicted.reshape(len(held), -1).sum(axis=1)
     true = pool.rewards[held].sum(axis=1)
     a, b = rng.choice(len(held), size=(2, held_out_pairs))
-    decided = true[a] != true[b]
-    agreement = float(((predicted[a] > predicted[b]) == (true[a] > true[b]))[decided].mean())
-    result = {"agreement": agreement, "spearman": spearman(predicted, true),
-              "label_noise": float(answer.corrupted.mean())}  # fmt: skip
+    clear = np.abs(true[a] - true[b]) >= clear_gap * true.std()
+    result = {"agreement": agreement(predicted, true, a, b),
+              "agreement_clear": agreement(predicted, true, a[clear], b[clear]),
+              "clear_frac": float(clear.mean()), "spearman": spearman(predicted, true),
+              "label_noise": float(answer.corrupted.mean()), "epochs": trainer.epochs}  # fmt: skip
     corrupted = answer.corrupted[data.query_ids]
     flagged = ~(stats.used & ~stats.flipped)
     result["detect_precision"] = float(corrupted[flagged].mean()) if flagged.any() else float("nan")
     result["detect_recall"] = float(flagged[corrupted].mean()) if corrupted.any() else float("nan")
     result["flagged_frac"] = float(flagged.mean())
+    result["tau_lower"] = stats.tau_lower
     return result
 
 
@@ -228,20 +264,25 @@ def write_outputs(rows: list[dict], out: Path, command: str, seconds: float) -> 
         json.dumps({"command": command, "seconds": seconds, "runs": rows}, indent=1)
     )
     tasks = list(dict.fromkeys(r["task"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))  # run order (earlier grids' names too)
     epss = sorted({r["eps"] for r in rows})
     lines = ["# Reward robustness: held-out agreement with rational labels (mean ± std over seeds)", "",
              f"Command: `{command}`", ""]  # fmt: skip
-    for metric, title in (("agreement", "Agreement"), ("spearman", "Spearman rank correlation")):
+    metrics = (("agreement", "Agreement"), ("agreement_clear", "Agreement on pairs with a clear return gap"),
+               ("spearman", "Spearman rank correlation"))  # fmt: skip
+    for metric, title in metrics:
+        if not any(metric in r for r in rows):  # the first grid's results have no clear-gap column
+            continue
         lines += [f"## {title}", "", "| task | method | " + " | ".join(f"eps {e:g}" for e in epss) + " |",
                   "|---|---|" + "---|" * len(epss)]  # fmt: skip
         for task in tasks:
-            for method in METHODS:
+            for method in methods:
                 cells = []
                 for e in epss:
                     v = [
                         r[metric]
                         for r in rows
-                        if r["task"] == task and r["method"] == method and r["eps"] == e
+                        if r["task"] == task and r["method"] == method and r["eps"] == e and metric in r
                     ]
                     cells.append(f"{np.mean(v):.3f} ± {np.std(v):.3f}" if v else "–")
                 lines.append(f"| {task} | {method} | " + " | ".join(cells) + " |")
@@ -251,7 +292,7 @@ def write_outputs(rows: list[dict], out: Path, command: str, seconds: float) -> 
         "| task | method | eps | flagged | precision | recall |", "|---|---|---|---|---|---|",
     ]  # fmt: skip
     for task in tasks:
-        for method in SELECTION:
+        for method in filter(is_selection, methods):
             for e in epss[1:] if epss and epss[0] == 0 else epss:
                 v = [r for r in rows if r["task"] == task and r["method"] == method and r["eps"] == e]
                 if v:
@@ -262,10 +303,12 @@ def write_outputs(rows: list[dict], out: Path, command: str, seconds: float) -> 
                     lines.append(f"| {task} | {method} | {e:g} | {m['flagged_frac']:.3f} | "
                                  f"{m['detect_precision']:.3f} | {m['detect_recall']:.3f} |")  # fmt: skip
     (out / "table.md").write_text("\n".join(lines) + "\n")
-    plot(rows, tasks, epss, out / "robustness.png")
+    plot(rows, tasks, methods, epss, out / "robustness.png")
 
 
-def plot(rows: list[dict], tasks: Sequence[str], epss: Sequence[float], path: Path) -> None:
+def plot(
+    rows: list[dict], tasks: Sequence[str], methods: Sequence[str], epss: Sequence[float], path: Path
+) -> None:
     """Held-out agreement against eps, one panel per task, a line per method."""
     import matplotlib
 
@@ -275,15 +318,16 @@ def plot(rows: list[dict], tasks: Sequence[str], epss: Sequence[float], path: Pa
     fig, axes = plt.subplots(1, len(tasks), figsize=(3.4 * len(tasks), 3.2), squeeze=False)
     for t, task in enumerate(tasks):
         ax = axes[0, t]
-        for method in METHODS:
+        for method in methods:
             means = [np.mean([r["agreement"] for r in rows if r["task"] == task and r["method"] == method
                               and r["eps"] == e] or [np.nan]) for e in epss]  # fmt: skip
-            ax.plot(epss, means, marker="o", label=method, linewidth=2.2 if method == "RIME" else 1.2)
+            width = 2.2 if method.startswith("RIME") else 1.2
+            ax.plot(epss, means, marker="o", label=method, linewidth=width)
         ax.set_title(task, fontsize=9)
         ax.set_xlabel("mistake rate eps", fontsize=8)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("held-out agreement", fontsize=8)
-    save_with_legend_below(fig, axes, path, max_columns=len(METHODS))
+    save_with_legend_below(fig, axes, path, max_columns=min(len(methods), 4))
     plt.close(fig)
 
 
@@ -294,13 +338,30 @@ def main() -> None:
     parser.add_argument("--eps", nargs="+", type=float, default=[0.0, 0.1, 0.2, 0.3, 0.4])
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--labels", type=int, default=500, help="labels per model")
+    parser.add_argument("--labels", type=int, default=2000, help="labels per model")
     parser.add_argument("--per-session", type=int, default=100, help="labels per feedback session")
     parser.add_argument("--episodes", type=int, default=6, help="episodes per policy in the pool")
     parser.add_argument("--noise", type=float, default=0.3, help="std of the snapshot policies' action noise")
     parser.add_argument("--held-out-pairs", type=int, default=5000)
-    parser.add_argument("--hidden", type=int, default=64, help="reward network width (the agent: 256)")
-    parser.add_argument("--max-epochs", type=int, default=10, help="epochs per session at most")
+    parser.add_argument(
+        "--clear-gap",
+        type=float,
+        default=0.5,
+        help="a clear pair's true returns differ by this many held-out return stds",
+    )
+    parser.add_argument("--hidden", type=int, default=256, help="reward network width (the agent's: 256)")
+    parser.add_argument(
+        "--max-epochs",
+        type=int,
+        default=None,
+        help="epochs per session at most (default: the preset's, the official 50 / 10)",
+    )
+    parser.add_argument(
+        "--min-epochs",
+        type=int,
+        default=None,
+        help="epochs per session at least (default: the preset's, the official 17 / 7)",
+    )
     parser.add_argument("--cache", type=Path, default=Path("benchmarks/results/reward_robustness/cache"))
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--threads", type=int, default=1)
@@ -321,8 +382,11 @@ def main() -> None:
         print(f"wrote {args.out}/table.md from {len(parts)} parts")
         return
     torch.set_num_threads(args.threads)
-    overrides = {"reward.hidden_dim": args.hidden, "reward.max_epochs": args.max_epochs,
-                 "reward.min_epochs": min(5, args.max_epochs)}  # fmt: skip
+    overrides: dict[str, object] = {"reward.hidden_dim": args.hidden}
+    if args.max_epochs is not None:
+        overrides["reward.max_epochs"] = args.max_epochs
+    if args.min_epochs is not None:
+        overrides["reward.min_epochs"] = args.min_epochs
     command = "python benchmarks/reward_robustness.py " + " ".join(
         f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
         for k, v in vars(args).items()
@@ -341,15 +405,15 @@ def main() -> None:
                 for seed in args.seeds:
                     if (task, method, eps, seed) in done:
                         continue
-                    result = train_and_score(pool, task, METHODS[method], eps, seed, args.labels,
-                                             args.per_session, args.held_out_pairs, overrides)  # fmt: skip
+                    result = train_and_score(pool, task, method, eps, seed, args.labels, args.per_session,
+                                             args.held_out_pairs, overrides, args.clear_gap)  # fmt: skip
                     rows.append({"task": task, "method": method, "eps": eps, "seed": seed, **result})
                 cell = [
                     r["agreement"] for r in rows if (r["task"], r["method"], r["eps"]) == (task, method, eps)
                 ]
                 elapsed = time.perf_counter() - start
                 print(
-                    f"  eps {eps:g} {method:<12} agreement {np.mean(cell):.3f}  ({elapsed:.0f} s)", flush=True
+                    f"  eps {eps:g} {method:<40} agreement {np.mean(cell):.3f}  ({elapsed:.0f} s)", flush=True
                 )
             write_outputs(
                 rows, args.out, command, time.perf_counter() - start

@@ -153,7 +153,8 @@ class RewardModelConfig(_Section):
         batch_size: Preference pairs per minibatch.
         max_epochs: Most epochs in one session; None: 50 DMControl, 10 Meta-World (the official scripts').
         min_epochs: Fewest epochs in one session; None: 17 DMControl, 7 Meta-World (the official
-            ``least_reward_update`` L of 15 and 5: its rule ``epoch > L`` counts epochs from 0).
+            ``least_reward_update`` L of 15 and 5: its rule ``epoch > L`` counts epochs from 0), at most
+            max_epochs.
         stop_accuracy: A session stops once training accuracy exceeds this (after min_epochs).
         warmup_epochs: Epochs of the learning-rate warm-up, linear from 0 and stepped once per epoch over
             the run (every variant; 0: none); None: as train_RIME.py derives it, int(sessions * L / 3 + 0.5)

@@ -123,6 +123,8 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
         if getattr(getattr(config, section), name) is None:
             fill[key] = value
     config = config.override(fill)
+    if "reward.min_epochs" in fill and config.reward.min_epochs > config.reward.max_epochs:
+        config = config.override({"reward.min_epochs": config.reward.max_epochs})  # a given max caps it
     if config.mrn.outer_batch is None:
         config = config.override({"mrn.outer_batch": config.feedback.per_session})
 

@@ -75,6 +75,11 @@ def test_the_paper_semantics_and_explicit_values_resolve_as_given():
     smoke = resolve(RIMEConfig.preset("smoke").override({"reward.warmup_epochs": None}), env.task,
                     env.protocol, env.feedback_left)  # fmt: skip
     assert smoke.reward.warmup_epochs == 0  # min_epochs 1: no official least_reward_update left
+    capped = RIMEConfig.preset("cpu").override({"reward.max_epochs": 10})
+    cfg = resolve(capped, env.task, env.protocol, env.feedback_left)
+    assert (cfg.reward.min_epochs, cfg.reward.max_epochs) == (10, 10)  # the official 17 capped by a given max
+    with pytest.raises(ValueError, match=r"reward.min_epochs=12 exceeds reward.max_epochs=10"):
+        resolve(capped.override({"reward.min_epochs": 12}), env.task, env.protocol, env.feedback_left)
     with pytest.raises(ValueError, match=r"semantics='text' is not allowed; allowed: official, paper"):
         RIMEConfig().override({"denoise.semantics": "text"})
 
