@@ -1,5 +1,7 @@
 """Presets, and resolving a config's ``None`` fields from the env (its protocol and the paper's tables).
 
+The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-exported here:
+
 - ``paper``: the paper's networks, batch sizes and schedules (its SAC, PEBBLE and RIME tables, the env's
   protocol for budgets and steps): 1M steps, for a GPU machine (``run.device=auto``).
 - ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, the env's protocol scaled to that length by
@@ -20,57 +22,12 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
 from pbrl_envs import Protocol, TaskSpec
-from rime_agent.config import RIMEConfig
-
-PRESETS: Mapping[str, Mapping[str, Any]] = {
-    "paper": {"run.device": "auto"},
-    "cpu": {
-        "sac.net_arch": (256, 256),
-        "sac.batch_size": 256,
-        "run.total_steps": 120_000,
-        "feedback.spread_budget": True,
-        "reward.min_epochs": 5,
-        "reward.max_epochs": 25,
-    },
-    "demo": {
-        "sac.net_arch": (256, 256),
-        "sac.batch_size": 256,
-        "run.total_steps": 15_000,
-        "pretrain.unsupervised_steps": 3000,
-        "feedback.total": 500,
-        "feedback.per_session": 100,
-        "feedback.spread_budget": True,
-        "reward.min_epochs": 3,
-        "reward.max_epochs": 10,
-        "run.eval_every": 5000,
-        "run.eval_episodes": 5,
-        "run.checkpoint_every": 5000,
-    },
-    "smoke": {
-        "sac.net_arch": (64, 64),
-        "sac.batch_size": 64,
-        "reward.hidden_dim": 64,
-        "reward.min_epochs": 1,
-        "reward.max_epochs": 3,
-        "pretrain.seed_steps": 200,
-        "pretrain.unsupervised_steps": 300,
-        "feedback.total": 60,
-        "feedback.per_session": 20,
-        "feedback.every": 400,
-        "feedback.candidate_factor": 5,
-        "run.total_steps": 2000,
-        "run.eval_every": 1000,
-        "run.eval_episodes": 2,
-        "run.checkpoint_every": 500,
-        "run.log_every": 250,
-    },
-}
-"""Each preset's overrides of the defaults (which are the paper's)."""
+from rime_agent.config import OFFICIAL_RHO_EMA, RIMEConfig
+from rime_agent.variants import PRESETS as PRESETS  # re-exported: the presets' overrides are data there
 
 _SAC_LEARNING_RATE = {"Walker-walk": 5e-4, "Cheetah-run": 5e-4, "Quadruped-walk": 1e-4}
 """The paper's PEBBLE table, which every PbRL method shares; other dm_control tasks use Walker's rate.
@@ -104,6 +61,7 @@ def baseline_defaults(task: TaskSpec) -> dict[str, Any]:
     return {
         "surf.threshold": SURF_THRESHOLD.get(task.name, 0.99),
         "surf.unlabelled_ratio": 10 if task.source == "metaworld" else 100,
+        "surf.budget_epochs": 20 if task.source == "metaworld" else 1000,
         "rune.decay": RUNE_DECAY.get(task.name, 1e-4),
         "mrn.every": MRN_EVERY.get(task.name, 5000),
     }
@@ -122,7 +80,7 @@ def domain_defaults(task: TaskSpec) -> dict[str, Any]:
             "sac.learning_rate": 3e-4,
             "sac.batch_size": 512,
             "reward.max_epochs": 10,
-            "reward.min_epochs": 5,
+            "reward.min_epochs": 7,
             "denoise.beta_decay": 1 / 300,
             "denoise.adt_drop_rate": 0.0003,
         }
@@ -133,7 +91,7 @@ def domain_defaults(task: TaskSpec) -> dict[str, Any]:
         "sac.learning_rate": _SAC_LEARNING_RATE.get(task.name, 5e-4) if dmc else 3e-4,
         "sac.batch_size": 1024 if dmc else 256,
         "reward.max_epochs": 50,
-        "reward.min_epochs": 15,
+        "reward.min_epochs": 17,
         "denoise.beta_decay": 1 / 30,
         "denoise.adt_drop_rate": 0.003,
     }
@@ -199,12 +157,15 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
         "run.eval_every": protocol.eval_every,
         "run.eval_episodes": protocol.eval_episodes,
         "warm_start.reset_critic": not config.warm_start.enabled,
+        "denoise.rho_ema": OFFICIAL_RHO_EMA if config.denoise.semantics == "official" else 0.0,
     }
     for key, value in defaults.items():
         section, _, name = key.partition(".")
         if getattr(getattr(config, section), name) is None:
             fill[key] = value
     config = config.override(fill)
+    if "reward.min_epochs" in fill and config.reward.min_epochs > config.reward.max_epochs:
+        config = config.override({"reward.min_epochs": config.reward.max_epochs})  # a given max caps it
     if config.mrn.outer_batch is None:
         config = config.override({"mrn.outer_batch": config.feedback.per_session})
 
@@ -220,4 +181,17 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
     if config.reward.min_epochs > config.reward.max_epochs:
         r = config.reward
         raise ValueError(f"reward.min_epochs={r.min_epochs} exceeds reward.max_epochs={r.max_epochs}")
-    return config
+    return _resolve_warmup(config)
+
+
+def _resolve_warmup(config: RIMEConfig) -> RIMEConfig:
+    """``reward.warmup_epochs`` as train_RIME.py derives it from the (otherwise resolved) run.
+
+    ``int(sessions * L / 3 + 0.5)`` with ``sessions = max_feedback / reward_batch`` and ``L`` the official
+    ``least_reward_update``, which is ``reward.min_epochs - 2`` here (``epoch > L`` on 0-based epochs).
+    """
+    if config.reward.warmup_epochs is not None:
+        return config
+    sessions = config.feedback.total / config.feedback.per_session
+    least = max(config.reward.min_epochs - 2, 0)
+    return config.override({"reward.warmup_epochs": int(sessions * least / 3 + 0.5)})

@@ -191,6 +191,13 @@ def test_surf_stores_the_queried_segment_with_its_margin_and_draws_unlabelled_pa
         np.testing.assert_array_equal(obs0[i, 0], agent.buffer.observations[where[int(start) - margin], 0])
     assert len(agent.surf.pool) > 0.5 * agent.feedback_asked * agent.config.surf.unlabelled_ratio
     assert 0.0 <= agent.surf.confident <= 1.0
+    # the official fixed budget (the smoke preset's 3 passes): ceil(3 * labels / 128) minibatches a session
+    budget, batch = agent.config.surf.budget_epochs, agent.config.reward.batch_size
+    trained = {}
+    for row in agent.run.epochs.rows():
+        trained[row["session"]] = trained.get(row["session"], 0) + int(row["batches"])
+    expected = {r["session"]: math.ceil(budget * int(r["labels"]) / batch) for r in agent.run.sessions.rows()}
+    assert budget == 3 and trained == expected and len(expected) == 3
 
 
 # --------------------------------------------------------------------------------------------- RUNE
@@ -288,7 +295,7 @@ def test_the_bilevel_step_moves_the_reward_parameters_downhill_on_the_outer_loss
         assert torch.equal(p, q) and p.grad is None
 
 
-def test_the_inner_step_is_sgd_on_sb3s_td_loss():
+def test_the_inner_step_is_sgd_on_the_official_summed_td_loss():
     sac, reward, batch, _, _ = _mrn_setup(1)
     with torch.random.fork_rng():
         torch.manual_seed(0)
@@ -301,7 +308,7 @@ def test_the_inner_step_is_sgd_on_sb3s_td_loss():
             1 - batch.dones
         ) * sac.gamma * (next_q - sac.log_ent_coef.exp() * logp.reshape(-1, 1))
     heads = sac.critic(batch.observations, batch.actions)
-    loss = 0.5 * sum(torch.nn.functional.mse_loss(q, target) for q in heads)
+    loss = sum(torch.nn.functional.mse_loss(q, target) for q in heads)  # train_MRN.py: no 0.5 (SB3 has it)
     grads = torch.autograd.grad(loss, list(sac.critic.parameters()))
     for (name, p), g in zip(sac.critic.named_parameters(), grads, strict=True):
         torch.testing.assert_close(new[name].detach(), p.detach() - 0.1 * g, rtol=1e-4, atol=1e-6)
@@ -365,6 +372,7 @@ def test_the_papers_per_task_hyperparameters_are_resolved():
         0.99, 1e-5, 5000, 10,
     )  # fmt: skip
     assert walker.surf.unlabelled_ratio == 100 and (walker.surf.mu, walker.surf.loss_weight) == (4, 1.0)
+    assert (walker.surf.budget_epochs, hammer.surf.budget_epochs) == (1000, 20)  # run_parallel.sh
     combined = RIMEConfig.preset("cpu", "rune+rime")
     assert combined.rune.enabled and combined.warm_start.enabled and combined.denoise.upper_bound
 
