@@ -1,17 +1,19 @@
 # Two entry points: `make demo` (the main job) and `make test`. Each creates .venv and installs the
-# project into it when that has not happened yet (or pyproject.toml changed since).
+# project with every extra into it, at the exact versions of the lock (constraints.txt), when that has not
+# happened yet (or pyproject.toml or the lock changed since).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 INSTALLED := $(VENV)/.installed
+LOCK := constraints.txt
 export MUJOCO_GL ?= egl
 
 .PHONY: demo env-demo test lint bench-env bench-smoke clean
 
-$(INSTALLED): pyproject.toml
+$(INSTALLED): pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet -c $(LOCK) -e ".[all,test]"
 	touch $(INSTALLED)
 
 demo: $(INSTALLED)

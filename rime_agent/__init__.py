@@ -14,9 +14,13 @@ Example:
 
 from __future__ import annotations
 
-from rime_agent.agent import RIME
-from rime_agent.algorithms import ALGORITHMS, Algorithm
-from rime_agent.config import (
+from pbrl_envs.extras import require
+
+require("agent", None, "rime_agent")  # before torch and SB3 are imported, so a missing one is named clearly
+
+from rime_agent.agent import RIME  # noqa: E402
+from rime_agent.algorithms import ALGORITHMS, Algorithm  # noqa: E402
+from rime_agent.config import (  # noqa: E402
     DenoiseConfig,
     FeedbackConfig,
     MRNConfig,
@@ -29,7 +33,7 @@ from rime_agent.config import (
     SURFConfig,
     WarmStartConfig,
 )
-from rime_agent.presets import PRESETS
+from rime_agent.presets import PRESETS  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -13,11 +13,13 @@ import numpy as np
 
 from pbrl_envs.benchmark.stats import mean_and_std
 from pbrl_envs.evaluation import is_success_metric
+from pbrl_envs.extras import require
 
 Groups = Mapping[tuple[str, str], Sequence[Mapping[str, Any]]]
 
 
 def _pyplot():
+    require("bench", ("matplotlib",), "pbrl-bench report's figures")
     import matplotlib
 
     matplotlib.use("Agg")

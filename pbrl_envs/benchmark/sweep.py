@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell_safely, write_json
+from pbrl_envs.extras import require
 
 BACKENDS = ("local", "ray")
 
@@ -221,6 +222,7 @@ class Progress:
     """The progress display: cells done, running and failed of this call, with an ETA (tqdm, on stderr)."""
 
     def __init__(self, total: int, enabled: bool) -> None:
+        require("bench", ("tqdm",), "pbrl-bench's progress display")
         from tqdm.auto import tqdm
 
         self.bar = tqdm(total=total, desc="cells", unit="cell", disable=not enabled, dynamic_ncols=True)

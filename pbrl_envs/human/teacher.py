@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from pbrl_envs.extras import require
 from pbrl_envs.human.render import ClipConfig, ClipRenderer
 from pbrl_envs.human.store import LabelStore, NewPair, check_name, new_pair_id
 
@@ -109,6 +110,7 @@ class HumanTeacher:
     """
 
     def __init__(self, config: HumanConfig, env_id: str) -> None:
+        require("human", None, f"{env_id} (people as teachers)")
         self.config = config
         self.env_id = env_id
         self.run_name = config.run_name or f"run-{secrets.token_hex(6)}"

@@ -145,7 +145,17 @@ def make_simulator(spec: TaskSpec, render_mode: str | None = None, **kwargs: Any
     """Build the simulator of ``spec``; ``kwargs`` go to the suite's own constructor.
 
     The suite is imported here, not before, so that ``import pbrl_envs`` stays free of simulators.
+
+    Raises:
+        pbrl_envs.extras.MissingExtra: The suite is not installed; the message names the extra to install.
     """
+    from pbrl_envs.extras import SUITE_EXTRAS, needs
+
+    with needs(SUITE_EXTRAS[spec.source], f"task {spec.name} (a {spec.source} task)"):
+        return _make(spec, render_mode, **kwargs)
+
+
+def _make(spec: TaskSpec, render_mode: str | None, **kwargs: Any) -> Simulator:
     if spec.source == "dm_control":
         from pbrl_envs.suites.dm_control_sim import DMControlSimulator
 
