@@ -177,7 +177,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._teacher = ScriptedTeacher(self.teacher_config, seed=teacher_seed)
         self.teacher_seed = teacher_seed
         """The seed the teacher's noise is keyed on in this run."""
-        self._history.num_steps = 0
+        self._history.restart()
         self._episode = -1
         self._episode_return = 0.0
         self._episode_length = 0
@@ -234,6 +234,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         if terminated or truncated:
             info["true_episode"] = {"r": self._episode_return, "l": self._episode_length}
             self._recent.append((self._episode_return, self._episode_length))
+            self._history.end_episode(self._episode, observation, terminated)
             self._needs_reset = True
         return observation, (reward if self.reveal_reward else 0.0), terminated, truncated, info
 
@@ -487,6 +488,18 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         self._sim.set_rng_state(str(state["sim_rng"]))
         if self.human is not None and str(state.get("human_run", "")):
             self.human.run_name = str(state["human_run"])
+
+    def export_preferences(self, path: str, **options: Any) -> Any:
+        """Write this run's answered queries as a preference dataset (the format every teacher shares).
+
+        ``options`` are those of :func:`pbrl_envs.datasets.export_preferences`: ``include_truth`` (the
+        evaluation-only rational labels and corrupted flags, off by default), ``minari_root`` (also the
+        transitions behind the pairs, as a Minari dataset there), ``dataset_id``, ``episodes``. Returns
+        the path written.
+        """
+        from pbrl_envs.datasets import export_preferences
+
+        return export_preferences(self, path, **options)
 
     def save_state(self, path: str) -> None:
         """Write :meth:`state_dict` to an ``.npz`` file (no pickle)."""

@@ -53,6 +53,25 @@ class History:
         """float64 ``(capacity, physics_dim)``: the physics state each action was taken in, or ``None``."""
         self.num_steps = 0
         """Transitions recorded so far; the next step id."""
+        self._endings: dict[int, tuple[np.ndarray, bool]] = {}
+        """Per ended episode still held, in order: the observation its last step led to, and whether it
+        terminated (else it was truncated). What a dataset of the held transitions needs to close them."""
+
+    def restart(self) -> None:
+        """Forget every transition: a new run starts at step id 0."""
+        self.num_steps = 0
+        self._endings = {}
+
+    def end_episode(self, episode: int, observation: np.ndarray, terminated: bool) -> None:
+        """Note how ``episode`` (whose last step was just appended) ended; forget episodes no longer held."""
+        self._endings[int(episode)] = (np.array(observation, dtype=np.float32), bool(terminated))
+        oldest = int(self.episodes[self.oldest_id % self.capacity])
+        while self._endings and next(iter(self._endings)) < oldest:
+            del self._endings[next(iter(self._endings))]
+
+    def ending(self, episode: int) -> tuple[np.ndarray, bool] | None:
+        """(final observation, terminated) of an ended episode that is still held, else ``None``."""
+        return self._endings.get(int(episode))
 
     def empty_like(self) -> History:
         """An empty history of the same capacity and shapes."""
@@ -126,7 +145,7 @@ class History:
         )
 
     def state_dict(self) -> dict[str, np.ndarray]:
-        """The held transitions in id order, and the step count."""
+        """The held transitions in id order, the step count, and how the held episodes that ended ended."""
         ids = np.arange(self.oldest_id, self.num_steps)
         slots = ids % self.capacity
         state = {
@@ -138,6 +157,12 @@ class History:
         }
         if self.physics is not None:
             state["physics"] = self.physics[slots]
+        ended = list(self._endings.items())
+        state["ended_episodes"] = np.array([e for e, _ in ended], dtype=np.int64)
+        state["final_observations"] = np.array(
+            [obs for _, (obs, _) in ended], dtype=np.float32
+        ).reshape(len(ended), self.observations.shape[1])
+        state["terminated"] = np.array([t for _, (_, t) in ended], dtype=bool)
         return state
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
@@ -168,3 +193,11 @@ class History:
         if self.physics is not None:
             self.physics[slots] = state["physics"][held - keep :]
         self.num_steps = num_steps
+        # State files written before episode endings were kept have none: their episodes stay open.
+        ended = np.asarray(state.get("ended_episodes", np.zeros(0, np.int64))).tolist()
+        finals = state.get("final_observations", np.zeros((0, self.observations.shape[1]), np.float32))
+        terminated = np.asarray(state.get("terminated", np.zeros(0, bool))).tolist()
+        self._endings = {
+            int(e): (np.array(obs, dtype=np.float32), bool(t))
+            for e, obs, t in zip(ended, finals, terminated, strict=True)
+        }
