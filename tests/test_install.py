@@ -90,7 +90,9 @@ def test_rime_agent_without_the_agent_extra_names_it():
 
 def test_importing_pbrl_envs_needs_no_extra():
     hidden = ["mujoco", "dm_control", "metaworld", "gymnasium_robotics", "torch", "matplotlib", "PIL", "tqdm"]
-    result = run_hidden(hidden, "import pbrl_envs, pbrl_envs.human, pbrl_envs.datasets; print(len(pbrl_envs.tasks()))")
+    result = run_hidden(
+        hidden, "import pbrl_envs, pbrl_envs.human, pbrl_envs.datasets; print(len(pbrl_envs.tasks()))"
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "117"
 
@@ -128,7 +130,10 @@ def _pip_report(python: pathlib.Path, *args: str, tmp: pathlib.Path) -> list[tup
         [str(python), "-m", "pip", "install", "--dry-run", "--quiet", "--report", str(report), *args],
         check=True, cwd=ROOT, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
-    return [(i["metadata"]["name"].lower(), i["metadata"]["version"]) for i in json.loads(report.read_text())["install"]]
+    return [
+        (i["metadata"]["name"].lower(), i["metadata"]["version"])
+        for i in json.loads(report.read_text())["install"]
+    ]
 
 
 def _fresh_venv(path: pathlib.Path) -> pathlib.Path:

@@ -121,8 +121,10 @@ def run_from_dir(run_dir: str | Path) -> RunData:
         teacher=str(state["teacher"]),
         run=str(state.get("human_run") or "") or run_dir.name,
         info={
-            "teacher_seed": str(state["teacher_seed"]), "segment_length": segment_length,
-            "algorithm": meta.get("config", {}).get("algo", ""), "seed": meta.get("seed"),
+            "teacher_seed": str(state["teacher_seed"]),
+            "segment_length": segment_length,
+            "algorithm": meta.get("config", {}).get("algo", ""),
+            "seed": meta.get("seed"),
         },  # fmt: skip
         segment_length=segment_length,
         log=FeedbackLog.from_state_dict(state["log"]),
