@@ -286,6 +286,7 @@ def test_run_directory_export_through_the_cli(tmp_path, monkeypatch, capsys):
     cfg = RIMEConfig.preset("smoke", algo="surf").override({
         "run.progress_bar": False, "run.total_steps": 600, "run.eval_every": 0, "feedback.every": 100,
         "feedback.total": 40, "feedback.per_session": 20, "run.tensorboard": False,
+        "reward.min_epochs": 1, "reward.max_epochs": 2, "surf.unlabelled_ratio": 1, "run.threads": 1,
     })  # fmt: skip
     agent = RIME(f"PbRL/{FAST_TASK}-mistake0.3-v0", cfg, seed=0, run_dir=tmp_path / "run").learn()
     out, root = str(tmp_path / "p.npz"), str(tmp_path / "m")
@@ -312,3 +313,15 @@ def test_exporting_a_folder_that_is_not_a_run(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["export", str(tmp_path), "--out", str(tmp_path / "p.npz")])
     assert "is not a run directory with a checkpoint: no config.json" in capsys.readouterr().err
+
+
+def test_the_offline_reward_example_beats_chance(monkeypatch, capsys, tmp_path):
+    import runpy
+
+    example = pathlib.Path(__file__).resolve().parents[1] / "examples/offline_reward.py"
+    argv = [str(example), "--pairs", "400", "--episodes", "3", "--epochs", "30", "--out", str(tmp_path)]
+    monkeypatch.setattr("sys.argv", argv)
+    runpy.run_path(str(example), run_name="__main__")
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    score = float(line.split("held-out agreement with the rational labels: ")[1].split()[0])
+    assert score > 0.65, line  # chance is 0.5; the 30%-noisy labels themselves agree 0.675 here
