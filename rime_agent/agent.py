@@ -29,6 +29,7 @@ import dataclasses
 import datetime
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,7 @@ from rime_agent.intrinsic import StateEntropyReward
 from rime_agent.persistence import load_checkpoint, load_model_file, save_checkpoint, save_model_file
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
+from rime_agent.progress import bar_wanted, evaluation_line, session_line
 from rime_agent.queries import choose, draw_pairs, segment_starts
 from rime_agent.reward_training import build_reward_learner
 from rime_agent.run_dir import RunDir
@@ -154,6 +156,8 @@ class RIME:
         self.warm_batch: tuple[torch.Tensor, ...] | None = None
         self.evaluator: Evaluator | None = None
         self.run: RunDir | None = None
+        self.report: Callable[[str], None] | None = None
+        """Called with a line per feedback session and per evaluation (``rime-train`` prints them)."""
         self.set_phase()
 
     # ------------------------------------------------------------------------------------ public
@@ -166,7 +170,7 @@ class RIME:
         total = total_steps if total_steps is not None else self.config.run.total_steps
         run = self._open_run()
         self.wall = (time.time(), self.step)
-        show = self.config.run.progress_bar
+        show = bar_wanted(self.config.run.progress_bar)
         bar = tqdm(total=total, initial=self.step, disable=not show, desc=self.config.algo, unit="step")
         while self.step < total:
             self._collect()
@@ -343,6 +347,8 @@ class RIME:
         if self.run is not None:
             self.run.sessions.append(row)
             self.run.scalars("session", self.step, row)
+        if self.report is not None:
+            self.report(session_line(row))
 
     def _baseline_diagnostics(self) -> dict[str, Any]:
         """SURF's confident fraction, RUNE's bonus weight (columns only for the baselines that are on)."""
@@ -389,6 +395,9 @@ class RIME:
         value = self.evaluate()
         run.evaluations.append({"step": self.step, "metric": self.pbrl.protocol.metric, "value": value})
         run.scalars("eval", self.step, {self.pbrl.protocol.metric: value})
+        if self.report is not None:
+            metric, episodes = self.pbrl.protocol.metric, self.config.run.eval_episodes
+            self.report(evaluation_line(self.step, metric, value, episodes))
 
     def _log(self, run: RunDir) -> None:
         sac = self.model.logger.name_to_value

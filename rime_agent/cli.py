@@ -28,6 +28,7 @@ from typing import Any, Literal
 
 import gymnasium as gym
 
+from pbrl_envs import __version__
 from rime_agent.algorithms import ALGORITHMS
 from rime_agent.config import SECTIONS, RIMEConfig
 from rime_agent.presets import PRESETS
@@ -81,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train RIME, PEBBLE, an ablation or a robust-training baseline on a PbRL/... env.",
         epilog="Config options default to the preset's value; [base: X] is the value before any preset.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--env", help="env id, e.g. PbRL/Walker-walk-mistake0.3-v0")
     parser.add_argument("--algo", default="rime", choices=list(ALGORITHMS), help="algorithm variant (rime)")
     parser.add_argument("--preset", default="cpu", choices=list(PRESETS), help="starting config (cpu)")
@@ -185,6 +187,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--env {args.env}: {error}" if args.env else f"--resume {args.resume}: {error}")
     except ValueError as error:
         parser.error(str(error))
+    agent.report = lambda line: print(line, flush=True)  # a line per session and evaluation, even in a log
     agent.learn()
     assert agent.run_path is not None
     print(f"done: {agent.step} steps, {agent.pbrl.feedback_used} labels asked; results in {agent.run_path}")

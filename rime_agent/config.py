@@ -342,7 +342,7 @@ class RunConfig(_Section):
         checkpoint_every: Env steps between checkpoints, taken at the next episode end (0: final only).
         log_every: Env steps between rows of training metrics.
         root: Folder that new run directories are made in.
-        progress_bar: Show a progress bar.
+        progress_bar: Show a progress bar (only when stderr is a terminal).
         tensorboard: Also write TensorBoard event files.
         device: Torch device of SAC and the reward model (cpu, cuda, or auto: cuda when there is one).
         threads: Torch CPU threads; None: torch's default.

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from pbrl_envs import __version__
 from pbrl_envs.benchmark.cell import PRESET_SCHEDULES, RunPlan
 from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds
 
@@ -44,6 +45,7 @@ def _value(text: str) -> Any:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pbrl-bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="run (or resume) a sweep")
     run.add_argument("--sweep", type=Path, help="a TOML sweep file")
@@ -69,9 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--retry-failed", action="store_true", help="rerun the cells that crashed last time")
     run.add_argument("--quiet", action="store_true", help="no progress display")
     status = commands.add_parser("status", help="finished / failed / pending cells of a sweep")
-    status.add_argument("out", type=Path)
+    status.add_argument("out", type=Path, metavar="OUT", help="the sweep's folder (run's --out)")
     report = commands.add_parser("report", help="write report.md and figures for a sweep")
-    report.add_argument("out", type=Path)
+    report.add_argument("out", type=Path, metavar="OUT", help="the sweep's folder (run's --out)")
     report.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
     commands.add_parser("list", help="the registered algorithms")
     return parser

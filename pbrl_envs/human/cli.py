@@ -16,11 +16,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from pbrl_envs import __version__
 from pbrl_envs.human.store import LEASE_SECONDS, LabelStore
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="pbrl-label", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     add = commands.add_parser("add-labeller", help="register a labeller and print their token")
     add.add_argument("name", help="the labeller's name (letters, digits, '_.@+-')")
