@@ -1,4 +1,8 @@
-"""The README's Python examples run as written (the vector-env sketch, with its ``...``, is skipped)."""
+"""Every Python block of README.md and rime_agent/README.md runs as written (in a fresh folder).
+
+One block is run as a fast variant: the rime_agent block's agent trains the ``smoke`` preset on Walker
+(about 30 s), which the test shortens to 600 steps; everything else in it runs unchanged.
+"""
 
 from __future__ import annotations
 
@@ -7,15 +11,40 @@ import re
 
 import pytest
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
-BLOCKS = [b for b in re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S) if "\n...\n" not in b]
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+READMES = [ROOT / "README.md", ROOT / "rime_agent" / "README.md"]
+FAST_VARIANTS = {
+    'RIMEConfig.preset("smoke")': 'RIMEConfig.preset("smoke").override({"run.total_steps": 600, '
+    '"feedback.every": 100, "feedback.total": 20, "run.eval_every": 300, "run.threads": 1})',
+}
+"""Text replaced in a block before it runs, to keep the suite fast; each must occur in some block."""
+
+BLOCKS = [
+    (readme, i, block)
+    for readme in READMES
+    for i, block in enumerate(re.findall(r"```python\n(.*?)```", readme.read_text(), flags=re.S))
+]
 
 
-def test_readme_has_runnable_examples():
-    assert len(BLOCKS) >= 2
+def test_readmes_have_runnable_examples():
+    assert sum(r == READMES[0] for r, _, _ in BLOCKS) >= 5 and sum(r == READMES[1] for r, _, _ in BLOCKS) >= 1
+    used = [old for old in FAST_VARIANTS if any(old in block for _, _, block in BLOCKS)]
+    assert used == list(FAST_VARIANTS)
 
 
-@pytest.mark.parametrize("block", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
-def test_readme_example_runs(block, capsys):
-    exec(compile(block, str(README), "exec"), {"__name__": "readme"})
+@pytest.mark.parametrize(
+    ("readme", "index", "block"), BLOCKS, ids=[f"{r.parent.name}-{r.name}-block{i}" for r, i, _ in BLOCKS]
+)
+def test_readme_example_runs(readme, index, block, tmp_path, monkeypatch, capsys):
+    assert not re.search(r"^\s*\.\.\.\s*$", block, flags=re.M), "a placeholder line: the block cannot run"
+    for old, new in FAST_VARIANTS.items():
+        block = block.replace(old, new)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
+    try:
+        exec(compile(block, f"{readme}:block{index}", "exec"), {"__name__": "readme"})
+    finally:
+        import os
+
+        os.environ.pop("MINARI_DATASETS_PATH", None)
     assert capsys.readouterr().out.strip()
