@@ -28,7 +28,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "metaworld": ("mujoco", "metaworld"),
     "robotics": ("mujoco", "gymnasium_robotics"),
     "agent": ("torch", "stable_baselines3", "tensorboard", "tqdm", "matplotlib"),
-    "human": ("mujoco", "PIL"),
+    "human": ("mujoco", "PIL", "imageio_ffmpeg"),
     "bench": ("matplotlib", "tqdm"),
     "video": ("moviepy",),
     "minari": ("minari", "h5py"),

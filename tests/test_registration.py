@@ -152,6 +152,7 @@ def test_other_tasks_get_documented_defaults():
         "pbrl_envs.human.export",
         "pbrl_envs.human.teacher",
         "pbrl_envs.human.render",
+        "pbrl_envs.human.encode",
         "pbrl_envs.human.server",
     ],
 )

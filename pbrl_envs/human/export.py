@@ -5,8 +5,8 @@ The format (``pbrl_envs.preferences/2``, every key with its dtype and shape) is
 :func:`load_dataset`, which checks every key. A labelling store knows people's answers, not the runs'
 feedback logs, so ``env_step`` and ``query_id`` are -1 here, ``teacher`` is ``"human"``, and there is no
 evaluation-only truth (export a ``teacher="human"`` run's directory with ``pbrl-envs export`` for that).
-Pairs appear run by run, in the order each run asked them; the clips of pair ``ID`` are ``ID-0.webp`` and
-``ID-1.webp`` in the store's ``clips/``.
+Pairs appear run by run, in the order each run asked them; the clips of pair ``ID`` are ``ID-0.webm`` and
+``ID-1.webm`` in the store's ``clips/`` (``.webp`` in directories made before WebM clips).
 
 Example:
     >>> import tempfile, os

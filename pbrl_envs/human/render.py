@@ -2,8 +2,9 @@
 
 A :class:`ClipRenderer` owns a copy of the task's MuJoCo model and its own ``MjData``: for each recorded
 state it sets the positions (``mj_setState``), runs the kinematics and draws one frame, so the training
-simulator is never touched and no episode is re-simulated. Frames go straight into an animated WebP file
-(which browsers loop by themselves); a clip's frames are dropped as soon as it is written.
+simulator is never touched and no episode is re-simulated. Frames go straight into a clip file, a VP9
+WebM by default (:mod:`pbrl_envs.human.encode`; the page loops it); a clip's frames are dropped as soon as
+it is written.
 
 Speed: shadows, reflections and multisampling are off. Together that made frames 3-5x faster here
 (``benchmarks/clip_render.py`` measures it); people judging a backflip do not need soft shadows.
@@ -31,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from pbrl_envs.human.encode import CLIP_FORMATS, write_webm, write_webp
 from pbrl_envs.suites.simulator import Simulator, render_state_spec
 
 
@@ -43,13 +45,21 @@ class ClipConfig:
         height: Frame height in pixels.
         fps: Playback frames per second (one frame per env step). 25 shows a 50-step segment in 2 s;
             browsers slow down frames shorter than 20 ms, so real time (125 fps on Hopper) is not possible.
-        quality: WebP quality, 0-100.
+        format: ``"webm"`` (VP9 video, at most 146 KiB a 50-step clip) or ``"webp"`` (animated WebP,
+            540 KiB a Hopper clip at 320x240; needs no ffmpeg). Also the clip files' extension.
+        crf: VP9 quality for ``"webm"``, 0-63: lower is sharper and bigger (about 6% a step).
+        max_kbps: The bitrate budget of a ``"webm"`` clip in kbit/s (``None``: none). 600 holds a 2 s clip
+            (50 steps at 25 fps) to 146 KiB: a clip over it is encoded again at a higher ``crf``.
+        quality: WebP quality for ``"webp"``, 0-100.
         shadows: Draw shadows and reflections (3-5x slower with multisampling).
     """
 
     width: int = 320
     height: int = 240
     fps: float = 25.0
+    format: str = "webm"
+    crf: int = 32
+    max_kbps: float | None = 600.0
     quality: int = 75
     shadows: bool = False
 
@@ -63,8 +73,22 @@ class ClipConfig:
             raise ValueError(
                 f"clip fps must be in [1, 50] (browsers slow down faster frames), got {self.fps!r}"
             )
-        if not 0 <= int(self.quality) <= 100:
-            raise ValueError(f"clip quality must be in [0, 100], got {self.quality!r}")
+        if self.format not in CLIP_FORMATS:
+            raise ValueError(f"clip format must be one of {', '.join(CLIP_FORMATS)}, got {self.format!r}")
+        for name, top in (("crf", 63), ("quality", 100)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= top:
+                raise ValueError(f"clip {name} must be an int in [0, {top}], got {value!r}")
+        budget = self.max_kbps
+        if budget is not None and (
+            isinstance(budget, bool) or not isinstance(budget, int | float) or not 10 <= budget <= 100_000
+        ):
+            raise ValueError(f"clip max_kbps must be None or in [10, 100000] kbit/s, got {budget!r}")
+
+    @property
+    def suffix(self) -> str:
+        """The clip files' extension, e.g. ``".webm"``."""
+        return "." + self.format
 
 
 class ClipRenderer:
@@ -129,24 +153,15 @@ class ClipRenderer:
         return out
 
     def write_clip(self, states: np.ndarray, path: str | Path) -> Path:
-        """Render ``states`` into a looping animated WebP at ``path`` (written whole, then renamed)."""
-        from PIL import Image
+        """Render ``states`` into a looping clip at ``path``, in the configured format, written whole.
 
-        path = Path(path)
-        images = [Image.fromarray(frame) for frame in self.frames(states)]
-        temporary = path.with_name(path.name + ".part")
-        images[0].save(
-            temporary,
-            format="WEBP",
-            save_all=True,
-            append_images=images[1:],
-            duration=round(1000 / float(self.config.fps)),
-            loop=0,
-            quality=int(self.config.quality),
-            method=0,
-        )
-        os.replace(temporary, path)
-        return path
+        ``path`` should end in :attr:`ClipConfig.suffix`: the server sends a clip's type by its extension.
+        """
+        config = self.config
+        frames = self.frames(states)
+        if config.format == "webm":
+            return write_webm(frames, path, fps=config.fps, crf=config.crf, max_kbps=config.max_kbps)
+        return write_webp(frames, path, fps=config.fps, quality=config.quality)
 
     def close(self) -> None:
         """Release the OpenGL context."""

@@ -12,7 +12,8 @@ Routes:
     ``POST /api/label``: body ``{"pair": ID, "label": "left" | "right" | "equal" | "skip"}``; 200
     ``{"stored": true}``, 409 when the pair was answered already, 400 for a malformed body, 404 for a
     pair this labeller cannot answer, 413 for a body over :data:`MAX_BODY_BYTES`.
-    ``GET /clip/<pair id>/<0|1>``: the side's animated WebP, found only through
+    ``GET /clip/<pair id>/<0|1>``: the side's clip (``video/webm``, or ``image/webp`` in older labelling
+    directories: the type follows the file's extension), found only through
     :meth:`LabelStore.clip_for` (the request path never becomes a file path).
 
 Example:
@@ -46,6 +47,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs
 
+from pbrl_envs.human.encode import media_type
 from pbrl_envs.human.store import LABEL_VALUES, LEASE_SECONDS, LabelStore
 
 MAX_BODY_BYTES = 4096
@@ -229,7 +231,7 @@ class _Handler(BaseHTTPRequestHandler):
         if data is None:
             self._not_found()
         else:
-            self._send(HTTPStatus.OK, data, "image/webp")
+            self._send(HTTPStatus.OK, data, media_type(path))
 
     # --------------------------------------------------------------------------------- label
     def _post_label(self, labeller: str) -> None:

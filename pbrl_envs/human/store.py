@@ -9,7 +9,7 @@ number of processes may use the directory at once.
 Layout::
 
     LABEL_DIR/labels.sqlite    runs, labellers (token hashes only), pairs with their labels
-    LABEL_DIR/clips/           one animated WebP per segment, named by the pair's random id
+    LABEL_DIR/clips/           one clip per segment (ID-0.webm, ID-1.webm; .webp in older directories)
 
 Pair ids are random (``secrets``), never derived from the run, so neither a pair id nor its order (pairs
 are served by a random key across all runs) tells a labeller which run or algorithm asked.

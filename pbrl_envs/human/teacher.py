@@ -160,7 +160,7 @@ class HumanTeacher:
         pair_id = new_pair_id()
         clips = []
         for side, start in enumerate((start0, start1)):
-            name = f"{pair_id}-{side}.webp"
+            name = f"{pair_id}-{side}{self.config.clips.suffix}"
             self._renderer.write_clip(env.segment_physics(start), self.store.clip_file(name))
             clips.append(name)
         segment0, segment1 = env.segment(start0), env.segment(start1)

@@ -101,19 +101,74 @@ def training_run_waits_for_labels(store: LabelStore, pairs: int, timeout_s: floa
     return {"labels": feedback.labels, "starts": list(zip(starts0.tolist(), starts1.tolist(), strict=True))}
 
 
-def shown_pair(page: Any, previous: str | None) -> str:
+CLIPS_SHOWN = """([previous, kind]) => {
+    const box = document.getElementById("pair");
+    if (!box.dataset.pair || box.dataset.pair === previous || box.hidden) return false;
+    if (document.getElementById("btn-left").disabled) return false;
+    return ["left", "right"].every((side) => {
+        const video = document.getElementById(`clip-${side}`);
+        const image = document.getElementById(`clip-${side}-image`);
+        // Each side shows exactly one element, decoded: a video playing its first frames, or an image.
+        if (kind === "video") {
+            return !video.hidden && image.hidden && video.readyState >= 2 && video.videoWidth > 0
+                && !video.paused && !video.ended;
+        }
+        return video.hidden && !image.hidden && image.complete && image.naturalWidth > 0;
+    });
+}"""
+"""True once a new pair is shown, both of its clips decoded as ``kind`` ("video" or "image"), buttons live."""
+
+
+def shown_pair(page: Any, previous: str | None, kind: str = "video") -> str:
     """Wait until a new pair is shown with both clips loaded and the buttons live; return its id."""
-    page.wait_for_function(
-        """(previous) => {
-            const box = document.getElementById("pair");
-            const clips = ["clip-left", "clip-right"].map((id) => document.getElementById(id));
-            return box.dataset.pair && box.dataset.pair !== previous && !box.hidden
-                && clips.every((img) => img.complete && img.naturalWidth > 0)
-                && !document.getElementById("btn-left").disabled;
-        }""",
-        arg=previous,
-    )
+    page.wait_for_function(CLIPS_SHOWN, arg=[previous, kind])
     return page.get_attribute("#pair", "data-pair")
+
+
+LOOPED = """(id) => {
+    const video = document.getElementById(id);
+    const seen = (window.seen ??= {});
+    const state = (seen[id] ??= { latest: 0, looped: false });
+    if (video.currentTime < state.latest - 0.1) state.looped = true;  // back at the start: it looped
+    state.latest = video.currentTime;
+    return state.looped && !video.paused && !video.ended;
+}"""
+"""Polled on every animation frame: true once the video has wrapped around and is still playing."""
+
+FRAME_PIXELS = """(id) => {
+    const video = document.getElementById(id);
+    const canvas = document.createElement("canvas");
+    canvas.width = video.videoWidth;
+    canvas.height = video.videoHeight;
+    const context = canvas.getContext("2d");
+    context.drawImage(video, 0, 0);
+    const pixels = context.getImageData(0, 0, canvas.width, canvas.height).data;
+    return pixels.some((value, index) => index % 4 !== 3 && value > 0) ? Array.from(pixels) : null;
+}"""
+"""The RGBA pixels of the frame the video shows, once it shows one (``null`` before)."""
+
+
+def assert_the_clips_play_their_files(page: Any, store: LabelStore, pair_id: str, frames: int) -> None:
+    """Both sides play their clip file in a loop, at its size and length, and show its decoded frames."""
+    import imageio_ffmpeg
+
+    for side, name in enumerate(("left", "right")):
+        path = store.clip_for(pair_id, side, "alice")
+        assert path.suffix == ".webm"
+        reader = imageio_ffmpeg.read_frames(str(path))
+        meta = next(reader)
+        width, height = meta["size"]
+        decoded = np.array([np.frombuffer(f, np.uint8).reshape(height, width, 3) for f in reader])
+        assert (width, height) == (64, 48) and len(decoded) == frames
+        video = f"document.getElementById('clip-{name}')"
+        shown = page.evaluate(f"() => [{video}.videoWidth, {video}.videoHeight, {video}.duration]")
+        assert shown[:2] == [64, 48] and shown[2] == pytest.approx(frames / 25.0, abs=0.02)
+        page.wait_for_function(LOOPED, arg=f"clip-{name}", polling="raf")
+        pixels = page.wait_for_function(FRAME_PIXELS, arg=f"clip-{name}").json_value()
+        frame = np.array(pixels, dtype=np.uint8).reshape(height, width, 4)[..., :3].astype(float)
+        # The browser's frame is one of the file's (any, as it plays): within a few levels of the closest.
+        mse = ((decoded.astype(float) - frame) ** 2).mean(axis=(1, 2, 3))
+        assert 10 * np.log10(255.0**2 / mse.min()) > 30, (name, mse.min())
 
 
 def test_labels_given_in_the_browser_reach_the_waiting_run(browser, served):
@@ -133,6 +188,7 @@ def test_labels_given_in_the_browser_reach_the_waiting_run(browser, served):
         run = pool.submit(training_run_waits_for_labels, store, 10, TIMEOUT_S)
         given: dict[str, str] = {}
         pair_id = shown_pair(page, None)  # found by polling, without a reload
+        assert_the_clips_play_their_files(page, store, pair_id, SEGMENT)
         assert page.text_content("#waiting") == "waiting: run 1 (session 1, 10 pairs)"
         assert page.text_content("#pending") == "10 pairs waiting"
         for step, answer in enumerate(CLICKS):
@@ -170,17 +226,17 @@ def test_labels_given_in_the_browser_reach_the_waiting_run(browser, served):
     assert problems == []
 
 
-def alice_and_bob_on_one_run(store: LabelStore, pairs: int) -> tuple[str, list[str]]:
-    """Two labellers and one open run with ``pairs`` pairs queued; alice's token and the pair ids."""
+def alice_and_bob_on_one_run(store: LabelStore, pairs: int, suffix: str) -> tuple[str, list[str]]:
+    """Two labellers, a run with ``pairs`` pairs of ``suffix`` clips; alice's token and the pair ids."""
     token = store.add_labeller("alice")
     store.add_labeller("bob")
     store.open_run(RUN, "PbRL/Walker-walk-human-v0")
-    return token, add_session(store, RUN, 1, pairs)
+    return token, add_session(store, RUN, 1, pairs, suffix=suffix)
 
 
 def test_a_fast_double_press_answers_only_the_pair_shown_and_a_conflict_moves_on(browser, served):
     store, server = served
-    token, pair_ids = alice_and_bob_on_one_run(store, 3)
+    token, pair_ids = alice_and_bob_on_one_run(store, 3, ".webm")
     page = browser.new_page()
     page.set_default_timeout(TIMEOUT_S * 1000)
     posts: list[str] = []
@@ -212,15 +268,18 @@ def test_a_fast_double_press_answers_only_the_pair_shown_and_a_conflict_moves_on
 
 
 def test_a_pair_another_labeller_holds_is_not_shown_and_the_page_says_why(browser, served):
+    """Here with the animated WebP clips of a labelling directory made before WebM: shown as images."""
     store, server = served
-    token, pair_ids = alice_and_bob_on_one_run(store, 2)
+    token, pair_ids = alice_and_bob_on_one_run(store, 2, ".webp")
     held_by_bob = store.next_pair("bob").pair_id  # bob's page shows it (his lease: 300 s)
     page = browser.new_page()
     page.set_default_timeout(TIMEOUT_S * 1000)
     page.goto(f"{server.url}/?token={token}")
 
-    shown = shown_pair(page, None)
+    shown = shown_pair(page, None, kind="image")
     assert shown != held_by_bob and shown in pair_ids
+    sizes = "() => ['left', 'right'].map((s) => document.getElementById(`clip-${s}-image`).naturalWidth)"
+    assert page.evaluate(sizes) == [8, 8]
     page.click("#btn-right")
     page.wait_for_function(
         "() => document.getElementById('status').textContent === "

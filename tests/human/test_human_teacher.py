@@ -10,6 +10,7 @@ import pytest
 from human_helpers import SEGMENT, Labeller, human_env
 
 from pbrl_envs.human import HumanFeedbackTimeout, LabelStore
+from pbrl_envs.human.encode import media_type
 from pbrl_envs.human.store import LABEL_VALUES
 
 ANSWERS = ("left", "right", "equal", "skip")
@@ -41,7 +42,8 @@ def test_query_returns_exactly_the_labels_people_gave(tmp_path):
     np.testing.assert_array_equal(log.equal, expected == 0.5)
     np.testing.assert_array_equal(log.corrupted, ~np.isnan(expected) & (expected != log.rational))
     assert not log.flipped.any()
-    assert len(list((tmp_path / "clips").glob("*.webp"))) == 16
+    assert len(list((tmp_path / "clips").glob("*.webm"))) == 16  # the default format
+    assert not list((tmp_path / "clips").glob("*.webp"))
     env.close()
 
 
@@ -62,6 +64,22 @@ def test_a_timeout_charges_nothing_and_the_retry_takes_the_labels_given_meanwhil
     assert sorted((tmp_path / "clips").iterdir()) == clips  # nothing rendered or queued twice
     assert store.runs()[0]["pairs"] == 3
     env.close()
+
+
+@pytest.mark.parametrize(("clip_format", "magic"), [("webm", b"\x1aE\xdf\xa3"), ("webp", b"RIFF")])
+def test_clips_are_written_in_the_configured_format_before_the_run_waits(tmp_path, clip_format, magic):
+    clips = {"width": 32, "height": 24, "format": clip_format}
+    env = human_env(tmp_path, timeout_s=0.2, clips=clips)
+    with pytest.raises(HumanFeedbackTimeout):
+        env.query([0, 20], [100, 120])
+    env.close()
+    store = LabelStore(tmp_path)
+    pending = store.next_pair("bob")
+    paths = [store.clip_for(pending.pair_id, side, "bob") for side in (0, 1)]
+    assert [path.name for path in paths] == [f"{pending.pair_id}-{side}.{clip_format}" for side in (0, 1)]
+    assert all(path.read_bytes()[:4] == magic for path in paths)
+    assert media_type(paths[0]) == {"webm": "video/webm", "webp": "image/webp"}[clip_format]
+    assert sorted(path.suffix for path in (tmp_path / "clips").iterdir()) == ["." + clip_format] * 4
 
 
 def test_pairs_are_asked_once_and_each_query_is_a_session(tmp_path):

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from pbrl_envs.human.encode import write_webm
 from pbrl_envs.human.server import MAX_BODY_BYTES, LabelServer, make_server
 from pbrl_envs.human.store import LabelStore, NewPair, new_pair_id
 
@@ -31,21 +32,34 @@ def webp_clip(shade: int) -> bytes:
     return buffer.getvalue()
 
 
-def add_session(store: LabelStore, run: str, session: int, count: int, first_start: int = 0) -> list[str]:
-    """Queue ``count`` pairs of ``run`` (opened already) with real clips; return their ids in order."""
+def webm_clip(shade: int, path: Path) -> None:
+    """A real 3-frame 16x16 VP9 WebM at ``path``."""
+    frames = np.zeros((3, 16, 16, 3), dtype=np.uint8)
+    frames[..., 0], frames[..., 1] = shade, 40 * np.arange(3)[:, None, None]
+    write_webm(frames, path, fps=12.5, crf=32)
+
+
+def add_session(
+    store: LabelStore, run: str, session: int, count: int, first_start: int = 0, suffix: str = ".webp"
+) -> list[str]:
+    """Queue ``count`` pairs of ``run`` (opened already) with real ``suffix`` clips; return their ids."""
     pairs = []
     for i in range(count):
         pair_id = new_pair_id()
         for side in (0, 1):
-            (store.clip_dir / f"{pair_id}-{side}.webp").write_bytes(webp_clip((37 * i + 100 * side) % 256))
+            shade, path = (37 * i + 100 * side) % 256, store.clip_dir / f"{pair_id}-{side}{suffix}"
+            if suffix == ".webm":
+                webm_clip(shade, path)
+            else:
+                path.write_bytes(webp_clip(shade))
         segment = np.full((2, 3), i, dtype=np.float32)
         pairs.append(
             NewPair(
                 pair_id=pair_id,
                 start0=first_start + 2 * i,
                 start1=first_start + 2 * i + 1,
-                clip0=f"{pair_id}-0.webp",
-                clip1=f"{pair_id}-1.webp",
+                clip0=f"{pair_id}-0{suffix}",
+                clip1=f"{pair_id}-1{suffix}",
                 observations0=segment,
                 actions0=segment[:, :1],
                 observations1=segment + 1,
@@ -391,16 +405,22 @@ def test_content_length_and_type_are_checked(store, alice, pair_ids, headers, st
 
 
 # ---------------------------------------------------------------------------------------- clips
-def test_a_clip_is_exactly_the_file_with_image_webp(store, alice, pair_ids):
+@pytest.mark.parametrize(
+    ("suffix", "content_type", "magic"),
+    [(".webm", "video/webm", b"\x1aE\xdf\xa3"), (".webp", "image/webp", b"RIFF")],  # .webp: older directories
+)
+def test_a_clip_is_exactly_the_file_with_the_type_of_its_format(store, alice, suffix, content_type, magic):
+    store.open_run("hopper-rime-seed0", "PbRL/Hopper-backflip-human-v0")
+    (pair_id,) = add_session(store, "hopper-rime-seed0", 1, 1, suffix=suffix)
     with running(store) as server:
         for side in (0, 1):
-            reply = fetch(server, f"/clip/{pair_ids[0]}/{side}", alice)
+            reply = fetch(server, f"/clip/{pair_id}/{side}", alice)
             assert reply.status == 200
-            assert reply.headers["Content-Type"] == "image/webp"
+            assert reply.headers["Content-Type"] == content_type
             assert reply.headers["X-Content-Type-Options"] == "nosniff"
-            assert reply.body == (store.clip_dir / f"{pair_ids[0]}-{side}.webp").read_bytes()
-            assert Image.open(io.BytesIO(reply.body)).n_frames == 3
-        assert fetch(server, f"/clip/{pair_ids[0]}/0", bearer=alice).status == 200
+            assert reply.body == (store.clip_dir / f"{pair_id}-{side}{suffix}").read_bytes()
+            assert reply.body[:4] == magic
+        assert fetch(server, f"/clip/{pair_id}/0", bearer=alice).status == 200
 
 
 def test_a_missing_clip_file_is_404(store, alice, pair_ids):
