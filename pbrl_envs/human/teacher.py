@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from pbrl_envs.extras import require
 from pbrl_envs.human.render import ClipConfig, ClipRenderer
 from pbrl_envs.human.store import LabelStore, NewPair, check_name, new_pair_id
 
@@ -109,6 +110,7 @@ class HumanTeacher:
     """
 
     def __init__(self, config: HumanConfig, env_id: str) -> None:
+        require("human", None, f"{env_id} (people as teachers)")
         self.config = config
         self.env_id = env_id
         self.run_name = config.run_name or f"run-{secrets.token_hex(6)}"
@@ -158,7 +160,7 @@ class HumanTeacher:
         pair_id = new_pair_id()
         clips = []
         for side, start in enumerate((start0, start1)):
-            name = f"{pair_id}-{side}.webp"
+            name = f"{pair_id}-{side}{self.config.clips.suffix}"
             self._renderer.write_clip(env.segment_physics(start), self.store.clip_file(name))
             clips.append(name)
         segment0, segment1 = env.segment(start0), env.segment(start1)
