@@ -63,7 +63,9 @@ def pending_ids(directory: Path) -> list[str]:
     import sqlite3
 
     with sqlite3.connect(directory / "labels.sqlite") as db:
-        return [row[0] for row in db.execute("SELECT pair_id FROM pairs WHERE labelled = 0 ORDER BY position")]
+        return [
+            row[0] for row in db.execute("SELECT pair_id FROM pairs WHERE labelled = 0 ORDER BY position")
+        ]
 
 
 def start_server(directory: Path, pythonpath: str | None) -> tuple[subprocess.Popen, str, int]:
@@ -98,7 +100,9 @@ def post_answer(host: str, port: int, token: str, pair_id: str) -> tuple[bool, f
     return outcome == "200", time.perf_counter() - started, outcome
 
 
-def burst_block(directory: Path, tokens: list[str], clients: int, rounds: int, pythonpath: str | None) -> dict:
+def burst_block(
+    directory: Path, tokens: list[str], clients: int, rounds: int, pythonpath: str | None
+) -> dict:
     """``rounds`` bursts of ``clients`` answers against a fresh server process."""
     ids = pending_ids(directory)[: clients * rounds]
     server, host, port = start_server(directory, pythonpath)
@@ -172,7 +176,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="write the results here as JSON")
     args = parser.parse_args()
 
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    head = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    ).stdout.strip()
     servers: dict[str, str | None] = {"working tree": None}
     per_block = args.clients * args.rounds
     with tempfile.TemporaryDirectory() as scratch:

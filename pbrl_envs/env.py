@@ -17,6 +17,7 @@ from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import History, Segment
 from pbrl_envs.protocol import Protocol, protocol_for
 from pbrl_envs.registration import env_id
+from pbrl_envs.run_state import check_run_state
 from pbrl_envs.state import StateFile
 from pbrl_envs.suites import TASKS, TaskSpec
 from pbrl_envs.suites.simulator import Simulator, make_simulator
@@ -452,49 +453,51 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore :meth:`state_dict`; the env must have the same task, teacher, segment length and budget."""
-        for key, mine in (
-            ("task", self.task.name),
-            ("teacher", self.teacher_name),
-            ("segment_length", self.segment_length),
-            ("total_feedback", self.protocol.total_feedback),
-        ):
-            saved = state[key]
-            if (saved.item() if isinstance(saved, np.ndarray) else saved) != mine:
-                raise ValueError(f"saved state has {key}={saved!r}, this env has {key}={mine!r}")
-        # Everything that can fail runs before the current run is touched: a failed load changes nothing.
-        teacher_seed = int(str(state["teacher_seed"]))
-        history = self._history.empty_like()
-        history.load_state_dict(state["history"])
-        log = FeedbackLog.from_state_dict(state["log"])
-        recent = list(
-            zip(
-                np.asarray(state["recent_returns"]).tolist(),
-                np.asarray(state["recent_lengths"]).tolist(),
-                strict=True,
-            )
-        )
-        self._start_run(teacher_seed_from=None)
-        self.teacher_seed = teacher_seed
-        self._teacher = ScriptedTeacher(self.teacher_config, seed=teacher_seed)
-        self._history = history
-        self._feedback_used = int(state["feedback_used"])
-        self._episode = int(state["episode"])
-        self._recent.extend(recent)
-        self._log_chunks, self._log_cache = [log], log
-        for i, key in enumerate(_pair_keys(log.starts0, log.starts1)):
+        """Restore :meth:`state_dict`; the env must have the same task, teacher, segment length and budget.
+
+        Every field is checked first (:func:`pbrl_envs.run_state.check_run_state`), then applied in one
+        step: a refused state leaves the env exactly as it was.
+
+        Raises:
+            ValueError: A missing or inconsistent field, or the state of another env; the message names
+                the field.
+        """
+        saved = check_run_state(self, state, RECENT_EPISODES)
+        self.teacher_seed = saved.teacher.seed
+        self._teacher = saved.teacher
+        self._history = saved.history
+        self._feedback_used = saved.feedback_used
+        self._episode = saved.episode
+        self._episode_return = 0.0
+        self._episode_length = 0
+        self._recent = deque(saved.recent, maxlen=RECENT_EPISODES)
+        self._log_chunks, self._log_cache = [saved.log], saved.log
+        self._answered = {}
+        for i, key in enumerate(_pair_keys(saved.log.starts0, saved.log.starts1)):
             self._answered.setdefault(key, i)
-        self._sim.set_rng_state(str(state["sim_rng"]))
-        if self.human is not None and str(state.get("human_run", "")):
-            self.human.run_name = str(state["human_run"])
+        self._needs_reset = True
+        self._observation = None
+        self._sim.apply_rng_state(saved.sim_rng)
+        if self.human is not None and saved.human_run:
+            self.human.run_name = saved.human_run
 
     def save_state(self, path: str) -> None:
         """Write :meth:`state_dict` to an ``.npz`` file (no pickle)."""
         StateFile.write(path, self.state_dict())
 
     def load_state(self, path: str) -> None:
-        """Restore a file written by :meth:`save_state`."""
-        self.load_state_dict(StateFile.read(path))
+        """Restore a file written by :meth:`save_state`, checked first as in :meth:`load_state_dict`.
+
+        Raises:
+            FileNotFoundError: No file at ``path``.
+            ValueError: The file is not a state file, or holds a refused state; the message names the file
+                (and the field).
+        """
+        state = StateFile.read(path)
+        try:
+            self.load_state_dict(state)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from None
 
     def run_pending_call(self) -> Any:
         """Run and clear the call queued in :attr:`pending_call` (the vector-env helpers use this)."""

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from pbrl_envs.state import saved_array, saved_field, saved_int
 
 
 @dataclass(frozen=True)
@@ -140,31 +144,45 @@ class History:
             state["physics"] = self.physics[slots]
         return state
 
-    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
-        """Restore what :meth:`state_dict` saved (into a history of any capacity that holds it)."""
-        num_steps = int(state["num_steps"])
-        held = len(state["rewards"])
-        for name in ("observations", "actions"):
-            if state[name].shape[1:] != getattr(self, name).shape[1:]:
-                raise ValueError(
-                    f"saved {name} have shape {state[name].shape[1:]}, this env's are "
-                    f"{getattr(self, name).shape[1:]}"
-                )
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore what :meth:`state_dict` saved (into a history of any capacity that holds it).
+
+        Every field is checked before anything is written, so a refused state leaves this history as it was.
+
+        Raises:
+            ValueError: A missing or inconsistent field, named as in the state file (``history/...``).
+        """
+        num_steps = saved_int(saved_field(state, "num_steps", "history/"), "history/num_steps", low=0)
+        names = ["observations", "actions", "rewards", "episodes"]
         if self.physics is not None:
             if "physics" not in state:
                 raise ValueError("the saved state has no physics states, which this env records for clips")
-            if state["physics"].shape[1:] != self.physics.shape[1:]:
+            names.append("physics")
+        arrays = {}
+        for name in names:
+            mine = getattr(self, name)
+            value = np.asarray(saved_field(state, name, "history/"))
+            if value.ndim == mine.ndim and value.shape[1:] != mine.shape[1:]:
+                what = "physics states" if name == "physics" else name
                 raise ValueError(
-                    f"saved physics states have shape {state['physics'].shape[1:]}, this env's are "
-                    f"{self.physics.shape[1:]}"
+                    f"saved {what} have shape {value.shape[1:]}, this env's are {mine.shape[1:]}"
                 )
+            kind = "i" if name == "episodes" else "f"
+            arrays[name] = saved_array(value, f"history/{name}", kind, mine.shape[1:])
+        lengths = {name: len(array) for name, array in arrays.items()}
+        held = lengths["rewards"]
+        if len(set(lengths.values())) > 1:
+            raise ValueError(f"saved state fields history/* hold different numbers of steps: {lengths}")
+        if held > num_steps or (num_steps and not held):
+            raise ValueError(
+                f"saved state field 'history/num_steps' is {num_steps}, but the history holds {held} steps "
+                f"(at least 1 and at most num_steps when num_steps > 0)"
+            )
+        episodes = arrays["episodes"]
+        if held and (episodes[0] < 0 or (np.diff(episodes) < 0).any()):
+            raise ValueError("saved state field 'history/episodes' must be non-negative and non-decreasing")
         keep = min(held, self.capacity)
-        ids = np.arange(num_steps - keep, num_steps)
-        slots = ids % self.capacity
-        self.observations[slots] = state["observations"][held - keep :]
-        self.actions[slots] = state["actions"][held - keep :]
-        self.rewards[slots] = state["rewards"][held - keep :]
-        self.episodes[slots] = state["episodes"][held - keep :]
-        if self.physics is not None:
-            self.physics[slots] = state["physics"][held - keep :]
+        slots = np.arange(num_steps - keep, num_steps) % self.capacity
+        for name, array in arrays.items():
+            getattr(self, name)[slots] = array[held - keep :]
         self.num_steps = num_steps

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -114,3 +116,157 @@ def test_a_failed_restore_leaves_the_current_run_untouched():
         pbrl.load_state_dict(state)
     assert (pbrl.num_steps, pbrl.feedback_used, pbrl.teacher_seed, len(pbrl.feedback_log())) == before
     assert len(pbrl.query([10], [70])) == 1 and pbrl.segment(60).step_ids[0] == 60  # the run goes on
+
+
+# --------------------------------------------------------------- refused states change nothing
+def _stepped_env():
+    env = gym.make(ENV_ID)
+    rollout(env, 300, seed=3)
+    env.unwrapped.query(*_queries(2, 30, range(6)))
+    return env.unwrapped
+
+
+def _assert_states_equal(a, b):
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if isinstance(value, dict):
+            _assert_states_equal(value, b[key])
+        else:
+            np.testing.assert_array_equal(value, b[key], err_msg=key)
+
+
+def _edited(state, path: str, value):
+    """A deep copy of ``state`` with the field at ``path`` (``a/b``) set to ``value`` (or removed: None)."""
+    copy = {k: dict(v) if isinstance(v, dict) else v for k, v in state.items()}
+    *parents, leaf = path.split("/")
+    node = copy
+    for parent in parents:
+        node = node[parent]
+    if value is None:
+        del node[leaf]
+    else:
+        node[leaf] = value
+    return copy
+
+
+def _other_run_state():
+    """The state of a different run of the same env (another seed, more steps, other answers)."""
+    other = gym.make(ENV_ID)
+    rollout(other, 400, seed=11, action_seed=5)
+    other.unwrapped.query(*_queries(7, 12, range(7)))
+    return other.unwrapped.state_dict()
+
+
+# Each edit of another run's state, with the field the error must name. The checks of a field run after
+# the file's other fields would already have been applied by a load that applies as it goes.
+BAD_FIELDS = [
+    ("feedback_used", None, "'feedback_used'"),
+    ("feedback_used", -1000, "'feedback_used' is -1000, outside the allowed 0..1000"),
+    ("feedback_used", 1001, "'feedback_used' is 1001, outside the allowed 0..1000"),
+    ("feedback_used", 5, "'feedback_used' is 5, but the log holds 12 answers"),
+    ("feedback_used", 2.5, "'feedback_used' must be an int"),
+    ("episode", "x", "'episode' must be an int"),
+    ("episode", -7, "'episode' is -7"),
+    ("episode", 2, "'episode' is 2, before the history's last episode"),
+    ("recent_returns", np.zeros(3), "'recent_returns' and 'recent_lengths' hold 3 and"),
+    ("recent_lengths", np.array([50, 0, 50, 50, 50, 50, 50, 50]), "'recent_lengths' holds an episode of no"),
+    ("recent_returns", np.full(8, np.nan), "'recent_returns' holds non-finite values"),
+    ("sim_rng", "not json", "'sim_rng' is not an RNG state"),
+    ("sim_rng", '{"Generator": {"bit_generator": "PCG64", "state": 3}}', "'sim_rng' is not an RNG state"),
+    ("sim_rng", '{"RandomState": 1}', "'sim_rng'"),
+    ("teacher_seed", "-4", "'teacher_seed' must be a non-negative int"),
+    ("history/num_steps", -1, "'history/num_steps' is -1"),
+    ("history/num_steps", 100, "'history/num_steps' is 100, but the history holds 400 steps"),
+    ("history/num_steps", None, "'history/num_steps'"),
+    ("history/rewards", np.zeros(399), "history/* hold different numbers of steps"),
+    ("history/rewards", np.full(400, np.inf), "'history/rewards' holds non-finite values"),
+    ("history/episodes", np.arange(400)[::-1].copy(), "'history/episodes' must be non-negative and non-decr"),
+    ("history/episodes", np.zeros(400), "'history/episodes' holds float64 values, not integers"),
+    ("history/observations", np.zeros(400), "'history/observations' has shape (400,), expected (n, 10)"),
+    ("log/labels", np.zeros(11, dtype=np.float32), "log/* hold different numbers of answers"),
+    ("log/labels", np.full(12, 0.3, dtype=np.float32), "'log/labels' holds 0.3"),
+    ("log/skipped", np.ones(12, dtype=bool), "'log/skipped' and 'log/labels' disagree"),
+    ("log/env_step", np.full(12, 10_000), "'log/env_step' must be non-decreasing and at most"),
+    ("log/starts0", np.full(12, 390), "'log/starts0' names segments that were not taken"),
+    ("log/starts1", np.full(12, -3), "'log/starts1' names segments that were not taken"),
+    ("log/corrupted", None, "'log/corrupted'"),
+    ("log", None, "'log'"),
+]
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"), BAD_FIELDS, ids=[f"{p}={v!r:.20}" for p, v, _ in BAD_FIELDS]
+)
+def test_a_refused_state_names_its_field_and_leaves_the_env_exactly_as_it_was(path, value, message):
+    env = _stepped_env()
+    before = env.state_dict()
+    with pytest.raises(ValueError, match=re.escape(message)):
+        env.load_state_dict(_edited(_other_run_state(), path, value))
+    _assert_states_equal(env.state_dict(), before)
+    # and the run goes on as if nothing happened: same RNG draw, same budget
+    assert env.feedback_left == 1000 - 30
+    reference = _stepped_env()
+    np.testing.assert_array_equal(env.reset()[0], reference.reset()[0])
+
+
+def test_a_good_state_still_loads_after_a_refused_one():
+    env = _stepped_env()
+    state = _other_run_state()
+    with pytest.raises(ValueError):
+        env.load_state_dict(_edited(state, "feedback_used", -1000))
+    env.load_state_dict(state)
+    assert (env.num_steps, env.feedback_used, env.feedback_left) == (400, 12, 988)
+
+
+def test_a_state_file_with_a_bad_field_is_refused_naming_the_file_and_the_field(tmp_path):
+    from pbrl_envs.state import StateFile
+
+    path = tmp_path / "teacher.npz"
+    StateFile.write(path, _edited(_other_run_state(), "feedback_used", -1000))
+    env = _stepped_env()
+    before = env.state_dict()
+    with pytest.raises(
+        ValueError, match=rf"^{re.escape(str(path))}: saved state field 'feedback_used' is -1000"
+    ):
+        env.load_state(str(path))
+    _assert_states_equal(env.state_dict(), before)
+
+
+def _truncated(path):
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def _tail_cut(path):
+    data = path.read_bytes()
+    path.write_bytes(data[:-40])
+
+
+@pytest.mark.parametrize(
+    ("damage", "reason"),
+    [
+        (lambda p: p.write_bytes(b""), "empty or truncated"),
+        (_truncated, "truncated or damaged .npz archive"),
+        (_tail_cut, "truncated or damaged .npz archive"),
+        (lambda p: p.write_text("teacher state, honest"), "ValueError"),
+        (lambda p: np.save(open(p, "wb"), np.arange(3)), "a .npy array, not an .npz archive"),
+        (lambda p: np.savez(p, format=np.asarray("other/1")), "format 'other/1'"),
+    ],
+    ids=["empty", "half", "tail-cut", "text", "npy", "other-format"],
+)
+def test_a_file_that_is_not_a_state_file_raises_a_value_error_naming_it(tmp_path, damage, reason):
+    path = tmp_path / "env.npz"
+    env = _stepped_env()
+    env.save_state(str(path))
+    damage(path)
+    before = env.state_dict()
+    with pytest.raises(
+        ValueError, match=rf"^{re.escape(str(path))} is not a pbrl_envs state file \(.*{re.escape(reason)}"
+    ):
+        env.load_state(str(path))
+    _assert_states_equal(env.state_dict(), before)
+
+
+def test_a_missing_state_file_is_file_not_found(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        _stepped_env().load_state(str(tmp_path / "nowhere.npz"))

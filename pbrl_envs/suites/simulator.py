@@ -107,19 +107,43 @@ class Simulator(abc.ABC):
             return json.dumps({"RandomState": [name, keys.tolist(), pos, has_gauss, cached]})
         return json.dumps({"Generator": rng.bit_generator.state})
 
-    def set_rng_state(self, state: str) -> None:
-        """Restore a position saved by :meth:`get_rng_state`."""
-        decoded: dict[str, Any] = json.loads(state)
+    def checked_rng_state(self, state: Any) -> tuple[str, Any]:
+        """A state saved by :meth:`get_rng_state`, decoded and tried on a scratch RNG of this kind.
+
+        Raises:
+            ValueError: The state is not such JSON, or does not fit this simulator's RNG.
+        """
         rng = self.rng()
-        if "RandomState" in decoded and isinstance(rng, np.random.RandomState):
-            name, keys, pos, has_gauss, cached = decoded["RandomState"]
-            rng.set_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
-        elif "Generator" in decoded and isinstance(rng, np.random.Generator):
-            rng.bit_generator.state = decoded["Generator"]
+        try:
+            decoded = json.loads(str(state.item() if isinstance(state, np.ndarray) else state))
+            if not isinstance(decoded, dict):
+                raise TypeError(f"a JSON {type(decoded).__name__}")
+            if "RandomState" in decoded and isinstance(rng, np.random.RandomState):
+                name, keys, pos, has_gauss, cached = decoded["RandomState"]
+                checked = ("RandomState", (name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
+                np.random.RandomState().set_state(checked[1])
+                return checked
+            if "Generator" in decoded and isinstance(rng, np.random.Generator):
+                type(rng.bit_generator)().state = decoded["Generator"]
+                return ("Generator", decoded["Generator"])
+        except (ValueError, TypeError, KeyError, OverflowError) as error:
+            raise ValueError(f"saved state field 'sim_rng' is not an RNG state ({error})") from None
+        raise ValueError(
+            f"saved state field 'sim_rng' holds {list(decoded)}, which does not fit this simulator's "
+            f"{type(rng).__name__}"
+        )
+
+    def set_rng_state(self, state: Any) -> None:
+        """Restore a position saved by :meth:`get_rng_state` (checked first: a bad one changes nothing)."""
+        self.apply_rng_state(self.checked_rng_state(state))
+
+    def apply_rng_state(self, checked: tuple[str, Any]) -> None:
+        """Apply a state returned by :meth:`checked_rng_state`."""
+        kind, value = checked
+        if kind == "RandomState":
+            self.rng().set_state(value)
         else:
-            raise ValueError(
-                f"saved RNG state {list(decoded)} does not fit this simulator's {type(rng).__name__}"
-            )
+            self.rng().bit_generator.state = value
 
 
 def render_state_spec() -> int:
