@@ -50,7 +50,7 @@ from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
 from rime_agent.queries import choose, draw_pairs, segment_starts
 from rime_agent.reward_training import build_reward_learner
-from rime_agent.run_dir import RunDir
+from rime_agent.run_dir import RunDir, latest_checkpoint, set_aside_outputs
 from rime_agent.sac import act, make_sac, reset_critic
 from rime_agent.timing import Timers, time_parts
 
@@ -201,13 +201,32 @@ class RIME:
         return load_model_file(cls, Path(path), env)
 
     @classmethod
-    def resume(cls, run_dir: str | Path) -> RIME:
-        """The agent of a (killed) run, restored from its last checkpoint; call :meth:`learn` to continue."""
+    def resume(cls, run_dir: str | Path, restart: bool = False) -> RIME:
+        """The agent of a (killed) run, restored from its last checkpoint; call :meth:`learn` to continue.
+
+        Args:
+            run_dir: The run's directory.
+            restart: Train the run again from step 0 with its saved config instead: what it wrote before
+                (logs, TensorBoard, checkpoints) is moved to ``run_dir/restart-N/``.
+
+        Raises:
+            ValueError: ``run_dir`` has no complete checkpoint (unless ``restart``), or a file of the
+                checkpoint is missing or damaged (the message names it).
+        """
         run_dir = Path(run_dir)
+        folder = latest_checkpoint(run_dir)
+        if restart:
+            set_aside_outputs(run_dir)
+            folder = None
+        elif folder is None:
+            raise ValueError(
+                f"{run_dir} has no complete checkpoint to resume from (it was stopped before its first); "
+                "restart it from step 0 with --restart (RIME.resume(..., restart=True)), which keeps its old "
+                "logs in restart-N/"
+            )
         meta = RunDir(run_dir, tensorboard=False).read_json("config.json")
         config = RIMEConfig.from_dict(meta["config"])
         agent = cls(meta["env_id"], config, seed=meta["seed"], run_dir=run_dir, env_kwargs=meta["env_kwargs"])
-        folder = RunDir(run_dir, tensorboard=False).checkpoint()
         if folder is not None:
             load_checkpoint(agent, folder)
         return agent

@@ -10,6 +10,7 @@ Examples::
     rime-train --env PbRL/Walker-walk-mistake0.3-v0 --algo rime --preset cpu --seed 0
     rime-train --env PbRL/Hammer-mistake0.3-v0 --algo pebble-adt --preset paper --denoise.adt_drop_max 0.2
     rime-train --resume runs/PbRL_Walker-walk-mistake0.3-v0__rime__s0__20250101-120000
+    rime-train --resume RUN_DIR --restart   # a run killed before its first checkpoint: again from step 0
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import gymnasium as gym
 from rime_agent.algorithms import ALGORITHMS
 from rime_agent.config import SECTIONS, RIMEConfig
 from rime_agent.presets import PRESETS
+from rime_agent.run_dir import set_aside_outputs
 
 _TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 
@@ -90,6 +92,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume", type=Path, metavar="RUN_DIR", help="continue a killed run from its checkpoint"
     )
     parser.add_argument(
+        "--restart",
+        action="store_true",
+        help="with --resume: train the run again from step 0 (its earlier files move to RUN_DIR/restart-N/)",
+    )
+    parser.add_argument(
         "--env-kwargs",
         type=_json_object,
         default={},
@@ -134,6 +141,32 @@ def env_kwargs_for(env_id: str, algo: str, env_kwargs: dict[str, Any]) -> dict[s
     return {**env_kwargs, "human": human}
 
 
+def _check_run_dir(run_dir: Path) -> None:
+    """Refuse a ``--run-dir`` that is a file, lies under one, or already holds a run."""
+    if (run_dir / "config.json").exists():
+        raise ValueError(f"--run-dir {run_dir} already holds a run; use --resume {run_dir}")
+    existing = next(p for p in (run_dir, *run_dir.parents) if p.exists())
+    if not existing.is_dir():
+        where = "is a file" if existing == run_dir else f"lies under {existing}, which is a file"
+        raise ValueError(f"--run-dir {run_dir} {where}; give a directory (it is created if missing)")
+
+
+def _check_env_kwargs(env_kwargs: dict[str, Any]) -> None:
+    """Refuse ``--env-kwargs`` that neither ``gym.make`` nor :class:`pbrl_envs.PbRLEnv` takes."""
+    from pbrl_envs import PbRLEnv
+
+    taken = {
+        name
+        for function in (PbRLEnv.__init__, gym.make)
+        for name, parameter in inspect.signature(function).parameters.items()
+        if parameter.kind in (parameter.KEYWORD_ONLY, parameter.POSITIONAL_OR_KEYWORD)
+    } - {"self", "id", "task", "kwargs"}
+    unknown = sorted(set(env_kwargs) - taken)
+    if unknown:
+        listed = ", ".join(map(repr, unknown))
+        raise ValueError(f"--env-kwargs: PbRL envs take no {listed}; allowed: {', '.join(sorted(taken))}")
+
+
 def _options(hint: Any) -> tuple[Any, ...]:
     return typing.get_args(hint) if isinstance(hint, types.UnionType) else (hint,)
 
@@ -164,6 +197,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     tokens = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(tokens)
     try:
+        if args.restart and args.resume is None:
+            parser.error("--restart goes with --resume RUN_DIR")
         if args.resume is not None:
             given = [f"--{k}" for k in _overrides(args)] + (["--env"] if args.env else [])
             given += ["--env-kwargs"] if args.env_kwargs else []
@@ -172,14 +207,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 parser.error(f"--resume continues a run with its saved config; drop {' '.join(given)}")
             if not (args.resume / "config.json").exists():
                 parser.error(f"--resume {args.resume}: no config.json there, so it is not a run directory")
-            agent = RIME.resume(args.resume)
+            if args.restart:
+                moved = set_aside_outputs(args.resume)
+                kept = f"; its earlier files are in {moved}" if moved is not None else ""
+                print(f"rime-train: --restart: training {args.resume} again from step 0{kept}")
+            agent = RIME.resume(args.resume, restart=args.restart)
         else:
             if not args.env:
                 parser.error("--env is required (or --resume RUN_DIR)")
             config = config_from_args(args)
-            if args.run_dir is not None and (args.run_dir / "config.json").exists():
-                parser.error(f"--run-dir {args.run_dir} already holds a run; use --resume {args.run_dir}")
+            if args.run_dir is not None:
+                _check_run_dir(args.run_dir)
             env_kwargs = env_kwargs_for(args.env, args.algo, args.env_kwargs)
+            _check_env_kwargs(env_kwargs)
             agent = RIME(args.env, config, seed=args.seed, run_dir=args.run_dir, env_kwargs=env_kwargs)
     except gym.error.Error as error:
         parser.error(f"--env {args.env}: {error}" if args.env else f"--resume {args.resume}: {error}")

@@ -10,7 +10,9 @@ charged twice.
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -85,37 +87,62 @@ def save_checkpoint(agent: RIME, run: RunDir) -> None:
 
 
 def load_checkpoint(agent: RIME, folder: Path) -> None:
-    """Restore ``agent`` (freshly built from the run's config) from a checkpoint folder."""
-    state = torch.load(folder / "state.pt", weights_only=True)
-    for name, value in state["counters"].items():
-        setattr(agent, name, bool(value) if name == "env_started" else int(value))
-    if state["mid_episode"]:
-        agent.episode += 1  # the env resets into a new episode, so the interrupted one is closed here
-    load_sac_state(agent.model, state["sac"])
-    agent.trainer.load_state_dict(state["trainer"])
-    agent.intrinsic.stats.load_state_dict(state["intrinsic"])
-    _set_rng_state(agent.action_rng, state["action_rng"])
-    _set_rng_state(agent.query_rng, state["query_rng"])
-    agent.critic_gen.set_state(state["critic_gen"])
-    torch.set_rng_state(state["torch_rng"])
-    if state["cuda_rng"] and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda_rng"])
-    agent.timers.load_state_dict(state["timers"])
-    if state.get("last_training") is not None:
-        agent.last_training = tuple(m.numpy() for m in state["last_training"])  # type: ignore[assignment]
-    if agent.surf is not None:
-        agent.surf.pool.load_state_dict(state["unlabelled"])
-    with np.load(folder / "buffer.npz") as data:
+    """Restore ``agent`` (freshly built from the run's config) from a checkpoint folder.
+
+    Raises:
+        ValueError: A file of the checkpoint is missing or damaged; the one-line message names it.
+    """
+    with _reading(folder / "state.pt"):
+        state = torch.load(folder / "state.pt", weights_only=True)
+        for name, value in state["counters"].items():
+            setattr(agent, name, bool(value) if name == "env_started" else int(value))
+        if state["mid_episode"]:
+            agent.episode += 1  # the env resets into a new episode, so the interrupted one is closed here
+        load_sac_state(agent.model, state["sac"])
+        agent.trainer.load_state_dict(state["trainer"])
+        agent.intrinsic.stats.load_state_dict(state["intrinsic"])
+        _set_rng_state(agent.action_rng, state["action_rng"])
+        _set_rng_state(agent.query_rng, state["query_rng"])
+        agent.critic_gen.set_state(state["critic_gen"])
+        torch.set_rng_state(state["torch_rng"])
+        if state["cuda_rng"] and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["cuda_rng"])
+        agent.timers.load_state_dict(state["timers"])
+        if state.get("last_training") is not None:
+            agent.last_training = tuple(m.numpy() for m in state["last_training"])  # type: ignore[assignment]
+        if agent.surf is not None:
+            agent.surf.pool.load_state_dict(state["unlabelled"])
+    with _reading(folder / "buffer.npz"), np.load(folder / "buffer.npz") as data:
         agent.buffer.load_state_dict(dict(data))
-    with np.load(folder / "preferences.npz") as data:
+    with _reading(folder / "preferences.npz"), np.load(folder / "preferences.npz") as data:
         agent.data.load_state_dict(dict(data))
-    agent.pbrl.load_state(str(folder / "env.npz"))
+    with _reading(folder / "env.npz"):
+        agent.pbrl.load_state(str(folder / "env.npz"))
     agent.obs = None  # the next step resets the env without a seed, continuing its run
     if (folder / "eval_env.npz").exists():
         evaluator = agent.build_evaluator()
-        evaluator.env.unwrapped.load_state(str(folder / "eval_env.npz"))
+        with _reading(folder / "eval_env.npz"):
+            evaluator.env.unwrapped.load_state(str(folder / "eval_env.npz"))
         evaluator.started = bool(state["eval_started"])
     agent.set_phase()
+
+
+@contextlib.contextmanager
+def _reading(path: Path) -> Iterator[None]:
+    """Turn a missing ``path``, or any failure to read or apply it, into a one-line ``ValueError`` naming it.
+
+    torch and numpy raise many kinds of error for a truncated file (``RuntimeError``, ``EOFError``,
+    ``BadZipFile``, ``UnpicklingError``, ``KeyError`` for a missing entry): all of them mean the same here.
+    """
+    if not path.is_file():
+        raise ValueError(f"checkpoint file {path} is missing: the checkpoint is incomplete")
+    try:
+        yield
+    except Exception as error:  # noqa: BLE001  (see above; the file is named, the cause kept in one line)
+        message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        if str(path) in message:
+            raise ValueError(message) from None
+        raise ValueError(f"checkpoint file {path} is damaged ({type(error).__name__}: {message})") from None
 
 
 def save_model_file(agent: RIME, path: Path) -> None:

@@ -12,6 +12,7 @@ Layout::
       model.pt           the final agent (RIME.load)
       summary.json       final results and where the time went
       curve.png          the learning curve
+      restart-N/         what a run restarted from step 0 (``--restart``) had written before, set aside
 """
 
 from __future__ import annotations
@@ -39,6 +40,38 @@ SESSION_COLUMNS = (
     "rune_beta",
 )  # fmt: skip
 CHECKPOINT = "checkpoint"
+OUTPUTS = (
+    "metrics.csv", "evaluations.csv", "sessions.csv", "tb", CHECKPOINT, f"{CHECKPOINT}.tmp",
+    f"{CHECKPOINT}.old", "model.pt", "summary.json", "curve.png",
+)  # fmt: skip
+"""What a run writes besides ``config.json``: what a restart sets aside."""
+
+
+def latest_checkpoint(path: str | Path) -> Path | None:
+    """The run directory's latest complete checkpoint folder (one with its ``COMPLETE`` marker), if any."""
+    for suffix in ("", ".old"):
+        folder = Path(path) / f"{CHECKPOINT}{suffix}"
+        if (folder / "COMPLETE").exists():
+            return folder
+    return None
+
+
+def set_aside_outputs(path: str | Path) -> Path | None:
+    """Move everything a run wrote but its ``config.json`` into a new ``restart-N/``; returns it.
+
+    ``None`` (and nothing made) when there is nothing to move. A restarted run then starts with empty
+    logs, and the old ones stay readable.
+    """
+    path = Path(path)
+    present = [path / name for name in OUTPUTS if (path / name).exists()]
+    if not present:
+        return None
+    numbers = [p.name.removeprefix("restart-") for p in path.glob("restart-*")]
+    folder = path / f"restart-{max((int(n) for n in numbers if n.isdigit()), default=0) + 1}"
+    folder.mkdir()
+    for item in present:
+        item.replace(folder / item.name)
+    return folder
 
 
 class CsvLog:
@@ -137,11 +170,7 @@ class RunDir:
 
     def checkpoint(self) -> Path | None:
         """The latest complete checkpoint folder, if any."""
-        for suffix in ("", ".old"):
-            folder = self.path / f"{CHECKPOINT}{suffix}"
-            if (folder / "COMPLETE").exists():
-                return folder
-        return None
+        return latest_checkpoint(self.path)
 
     # ----------------------------------------------------------------------------------- results
     def plot_curve(self, title: str, metric: str) -> Path | None:

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from rime_helpers import FAST_ENV
+import pytest
+from rime_helpers import FAST_ENV, tiny_config
 
 from rime_agent import RIME, RIMEConfig
 
@@ -74,3 +75,94 @@ def test_resume_of_a_finished_run_does_nothing_more(tmp_path):
     assert agent.step == 900 and agent.pbrl.feedback_used == 40
     agent.learn()
     assert agent.pbrl.feedback_used == 40
+
+
+# ------------------------------------------------------------------ refusing what cannot resume
+LOGS = ("metrics.csv", "evaluations.csv", "sessions.csv")
+
+
+def finished_run(run: Path, **overrides) -> RIME:
+    """A finished tiny run in ``run`` (its final checkpoint included)."""
+    config = tiny_config(**{"run.total_steps": 400, "run.eval_every": 200, "run.log_every": 100, **overrides})
+    return RIME(FAST_ENV, config, seed=0, run_dir=run).learn()
+
+
+def killed_before_its_first_checkpoint(run: Path) -> dict[str, bytes]:
+    """What a run killed before any checkpoint completed leaves (config, logs, a half-written checkpoint)."""
+    finished_run(run)
+    (run / "checkpoint").replace(run / "checkpoint.tmp")
+    (run / "checkpoint.tmp" / "COMPLETE").unlink()
+    return {name: (run / name).read_bytes() for name in LOGS}
+
+
+def one_line_cli_error(argv: list[str], capsys) -> str:
+    from rime_agent.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith("rime-train: error: ") and "Traceback" not in "\n".join(lines)
+    return lines[-1]
+
+
+def test_resume_without_a_complete_checkpoint_is_refused_and_touches_no_log(tmp_path, capsys):
+    run = tmp_path / "run"
+    logs = killed_before_its_first_checkpoint(run)
+    assert all(len(text.splitlines()) > 1 for text in logs.values())  # rows were logged
+    error = one_line_cli_error(["--resume", str(run)], capsys)
+    assert f"{run} has no complete checkpoint to resume from" in error and "--restart" in error
+    assert {name: (run / name).read_bytes() for name in LOGS} == logs
+    with pytest.raises(ValueError, match="no complete checkpoint"):
+        RIME.resume(run)
+    assert {name: (run / name).read_bytes() for name in LOGS} == logs
+
+
+def test_restart_says_so_keeps_the_old_logs_and_trains_from_step_zero(tmp_path, capsys):
+    from rime_agent.cli import main
+
+    run = tmp_path / "run"
+    logs = killed_before_its_first_checkpoint(run)
+    assert main(["--resume", str(run), "--restart"]) == 0
+    out = capsys.readouterr().out
+    assert (
+        f"rime-train: --restart: training {run} again from step 0; its earlier files are in {run}/restart-1"
+        in out
+    )
+    assert {name: (run / "restart-1" / name).read_bytes() for name in LOGS} == logs
+    assert not (run / "restart-1" / "checkpoint").exists() and (run / "restart-1" / "checkpoint.tmp").is_dir()
+    summary = json.loads((run / "summary.json").read_text())
+    before = json.loads((run / "restart-1" / "summary.json").read_text())
+    assert summary["steps"] == 400 and summary["feedback_used"] == before["feedback_used"] == 20
+    assert [r["step"] for r in csv.DictReader((run / "metrics.csv").open())] == ["100", "200", "300", "400"]
+    # a second restart keeps the first one's files too
+    assert main(["--resume", str(run), "--restart"]) == 0
+    assert (run / "restart-1" / "metrics.csv").read_bytes() == logs["metrics.csv"]
+    assert (run / "restart-2" / "summary.json").exists()
+
+
+def test_restart_without_resume_is_refused(capsys):
+    assert "--restart goes with --resume RUN_DIR" in one_line_cli_error(
+        ["--env", FAST_ENV, "--restart"], capsys
+    )
+
+
+@pytest.mark.parametrize(
+    ("damage", "file", "problem"),
+    [
+        (lambda f: f.write_bytes(f.read_bytes()[:1000]), "state.pt", "is damaged"),
+        (lambda f: f.write_bytes(b""), "state.pt", "is damaged"),
+        (lambda f: f.write_bytes(f.read_bytes()[:-100]), "env.npz", "is not a pbrl_envs state file"),
+        (lambda f: f.write_bytes(f.read_bytes()[:500]), "eval_env.npz", "is not a pbrl_envs state file"),
+        (lambda f: f.unlink(), "preferences.npz", "is missing: the checkpoint is incomplete"),
+        (lambda f: f.write_bytes(f.read_bytes()[:300]), "buffer.npz", "is damaged"),
+    ],
+    ids=["state.pt-truncated", "state.pt-empty", "env.npz-truncated", "eval_env.npz-truncated",
+         "preferences.npz-missing", "buffer.npz-truncated"],
+)  # fmt: skip
+def test_a_damaged_checkpoint_file_is_a_one_line_error_naming_it(tmp_path, capsys, damage, file, problem):
+    run = tmp_path / "run"
+    finished_run(run)
+    damage(run / "checkpoint" / file)
+    error = one_line_cli_error(["--resume", str(run)], capsys)
+    assert f"{run / 'checkpoint' / file}" in error and problem in error

@@ -1,0 +1,41 @@
+"""``rime-train`` misuse gets one line naming the bad value, never a traceback (and trains nothing)."""
+
+from __future__ import annotations
+
+import pytest
+from rime_helpers import FAST_ENV
+
+from rime_agent.cli import main
+
+
+def cli_error(argv: list[str], capsys) -> str:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    return err.splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ('{"segment_lenght": 10}', "--env-kwargs: PbRL envs take no 'segment_lenght'; allowed: "),
+        ('{"b": 1, "a": 2}', "take no 'a', 'b'"),
+        ('{"task": "Walker-walk"}', "take no 'task'"),
+    ],
+)
+def test_env_kwargs_the_env_does_not_take_are_refused_naming_them(kwargs, message, capsys, tmp_path):
+    error = cli_error(["--env", FAST_ENV, "--env-kwargs", kwargs, "--run-dir", str(tmp_path / "r")], capsys)
+    assert message in error and "segment_length" in error and "feedback_budget" in error
+    assert not (tmp_path / "r").exists()
+
+
+def test_run_dir_that_is_a_file_or_under_one_is_refused(tmp_path, capsys):
+    file = tmp_path / "notes.txt"
+    file.write_text("mine")
+    error = cli_error(["--env", FAST_ENV, "--run-dir", str(file)], capsys)
+    assert f"--run-dir {file} is a file; give a directory" in error
+    error = cli_error(["--env", FAST_ENV, "--run-dir", str(file / "run")], capsys)
+    assert f"--run-dir {file / 'run'} lies under {file}, which is a file" in error
+    assert file.read_text() == "mine"
