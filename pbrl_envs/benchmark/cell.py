@@ -105,7 +105,9 @@ class RunPlan:
         for name in ("steps", "eval_every", "eval_episodes", "threads"):
             value = getattr(self, name)
             if value is not None and (
-                not isinstance(value, int) or value < (0 if name == "eval_every" else 1)
+                isinstance(value, bool)
+                or not isinstance(value, int)
+                or value < (0 if name == "eval_every" else 1)
             ):
                 raise ValueError(f"{name} must be a positive int or None, got {value!r}")
 
@@ -247,10 +249,22 @@ def _git() -> dict[str, Any]:
 
 
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """Write ``data`` to ``path`` atomically (a temporary file, then a rename); NaN becomes null."""
+    """Write ``data`` to ``path`` atomically and durably; NaN becomes null.
+
+    A temporary file is written and fsynced, then renamed over ``path``, and the directory is fsynced, so
+    that after a crash or power loss ``path`` holds either the old or the whole new content.
+    """
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(_finite(data), indent=2, default=_json_default) + "\n")
+    with tmp.open("w") as handle:
+        handle.write(json.dumps(_finite(data), indent=2, default=_json_default) + "\n")
+        handle.flush()
+        os.fsync(handle.fileno())
     os.replace(tmp, path)
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)
+    finally:
+        os.close(directory)
 
 
 def _finite(value: Any) -> Any:

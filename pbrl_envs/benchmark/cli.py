@@ -16,14 +16,17 @@ A sweep file holds the same keys as the ``run`` options (``algos``, ``envs``, ``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from pbrl_envs.benchmark.cell import PRESET_SCHEDULES, RunPlan
-from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds
+from pbrl_envs.benchmark.cell import PRESET_SCHEDULES, Cell, RunPlan
+from pbrl_envs.benchmark.records import read_record
+from pbrl_envs.benchmark.settings import check_settings
+from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds, read_records
 
 _RUN_KEYS = {
     "algos", "envs", "seeds", "preset", "steps", "eval_every", "eval_episodes", "out", "backend", "workers",
@@ -82,13 +85,17 @@ def _load_sweep_file(path: Path) -> dict[str, Any]:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib  # type: ignore[no-redef]
-    data = tomllib.loads(path.read_text())
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(f"{path} is not valid TOML: {error}") from None
     unknown = sorted(set(data) - _RUN_KEYS)
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {unknown}; allowed: {', '.join(sorted(_RUN_KEYS))}")
     for key in ("algos", "envs"):
         if isinstance(data.get(key), str):
             data[key] = _csv(data[key])
+    check_settings(data, str(path))
     return data
 
 
@@ -97,6 +104,7 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
     for key in _RUN_KEYS - {"env_kwargs", "overrides"}:
         value = getattr(args, key, None)
         if value is not None:
+            check_settings({key: value})
             settings[key] = value
     overrides = {algo: dict(values) for algo, values in settings.get("overrides", {}).items()}
     for item in args.set:
@@ -145,9 +153,14 @@ def _status(out: Path) -> int:
     for cell in sweep.cells:
         state = cell_state(out, cell)
         counts[state] = counts.get(state, 0) + 1
-        print(f"{state:<9} {cell.key}")
+        print(f"{state:<9} {cell.key}{_invalid_reason(out, cell) if state == 'invalid' else ''}")
     print(", ".join(f"{n} {state}" for state, n in sorted(counts.items())))
     return 0
+
+
+def _invalid_reason(out: Path, cell: Cell) -> str:
+    record = out / "cells" / cell.key / "record.json"
+    return f"  ({record}: {read_record(record, dataclasses.asdict(cell))[1]}; a rerun runs it again)"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -161,6 +174,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "report":
             from pbrl_envs.benchmark.report import write_report
 
+            for record, problem in read_records(args.out)[1].items():
+                print(f"pbrl-bench: left out {record}: {problem}", file=sys.stderr)
             path = write_report(args.out, seed=args.seed)
             print(f"wrote {path}")
             return 0

@@ -55,8 +55,10 @@ def load_algorithm(name: str) -> AlgorithmFactory:
         module = (
             _import_file(module_name) if module_name.endswith(".py") else importlib.import_module(module_name)
         )
-    except (ImportError, OSError) as error:
-        raise ValueError(f"algorithm {name!r}: cannot import module {module_name!r} ({error})") from error
+    except (Exception, SystemExit) as error:  # noqa: BLE001  (a user's module may raise anything on import)
+        raise ValueError(
+            f"algorithm {name!r}: cannot import module {module_name!r}: {_import_failure(error)}"
+        ) from None
     factory = module
     for part in attr.split("."):
         factory = getattr(factory, part, None)
@@ -65,6 +67,16 @@ def load_algorithm(name: str) -> AlgorithmFactory:
     if not callable(factory):
         raise ValueError(f"algorithm {name!r}: {target} is not callable")
     return factory
+
+
+def _import_failure(error: BaseException) -> str:
+    """One line saying why an import failed: where a syntax error is, what ``sys.exit`` was given."""
+    if isinstance(error, SyntaxError):
+        return f"SyntaxError at line {error.lineno}: {error.msg}"
+    if isinstance(error, SystemExit):
+        return f"it called sys.exit({error.code!r}) while being imported"
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0]}" if text else type(error).__name__
 
 
 def _import_file(path: str) -> ModuleType:

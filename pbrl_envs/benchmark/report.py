@@ -33,7 +33,7 @@ from pbrl_envs.benchmark.stats import (
     probability_of_improvement_interval,
     stratified_bootstrap,
 )
-from pbrl_envs.benchmark.sweep import load_records
+from pbrl_envs.benchmark.sweep import read_records
 from pbrl_envs.evaluation import is_success_metric
 
 _DIAGNOSTICS = ("trusted_frac", "flipped_frac", "trust_precision", "trust_recall", "flip_accuracy",
@@ -51,11 +51,14 @@ def _group(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[M
 def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Path:
     """Write ``out/report.md``, ``out/curves.png`` and ``out/final_vs_error_rate.png``; returns the report.
 
+    Records that are not good records (:func:`pbrl_envs.benchmark.sweep.read_records`) are left out and
+    named in the report.
+
     Raises:
         FileNotFoundError: If ``out`` holds no finished cell.
     """
     out = Path(out)
-    records = load_records(out)
+    records, left_out = read_records(out)
     if not records:
         raise FileNotFoundError(f"{out} holds no finished cell (cells/*/record.json)")
     rng = np.random.default_rng(seed)
@@ -64,7 +67,7 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     groups = _group(records)
     envs = list(dict.fromkeys(r["cell"]["env_id"] for r in sorted(records, key=_env_order)))
     algos = list(names.values())
-    lines = _header(out, records)
+    lines = _header(out, records) + _left_out_note(out, left_out)
     lines += [f"`{short}` is `{full}`." for full, short in names.items() if short != full] + [""]
     lines += _final_table(groups, envs, algos)
     lines += _iqm_tables(groups, envs, algos, rng, repetitions)
@@ -81,6 +84,15 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _left_out_note(out: Path, left_out: Mapping[Path, str]) -> list[str]:
+    """Name each record the report could not use, and why (``pbrl-bench run`` runs those cells again)."""
+    if not left_out:
+        return []
+    listed = [f"- `{path.relative_to(out)}`: {problem}" for path, problem in left_out.items()]
+    return [f"Left out: {len(left_out)} record(s) that are not good records (a rerun runs them again):",
+            "", *listed, ""]  # fmt: skip
 
 
 def display_names(algos: Sequence[str]) -> dict[str, str]:

@@ -3,8 +3,8 @@
 The output folder holds ``sweep.json`` (the plan and the grid) and ``cells/{key}/`` per cell, with
 ``record.json`` once the cell finished (written atomically by the cell itself, so a killed sweep loses no
 finished cell) or ``error.json`` if it crashed. Running the same sweep again skips finished cells, skips
-failed ones unless ``retry_failed``, and runs the rest; the grid may grow between runs, the plan may not
-change.
+failed ones unless ``retry_failed``, and runs the rest, including cells whose ``record.json`` is not a good
+record (it is kept as ``record.json.invalid``); the grid may grow between runs, the plan may not change.
 
 Example:
     >>> import tempfile
@@ -20,6 +20,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -32,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell_safely, write_json
+from pbrl_envs.benchmark.records import read_record
 
 BACKENDS = ("local", "ray")
 
@@ -162,6 +164,9 @@ class Sweep:
                         _cell_dir(out, cell).joinpath("error.json").read_text()
                     )["error"]
             else:
+                if state == "invalid":  # run it again, keeping the bad file beside for a look
+                    record = _cell_dir(out, cell) / "record.json"
+                    record.replace(record.with_name("record.json.invalid"))
                 todo.append(cell)
         if not todo:
             return summary
@@ -201,16 +206,35 @@ class Sweep:
 
 
 def cell_state(out: Path, cell: Cell) -> str:
-    """``finished``, ``failed`` or ``pending``, from the files in the cell's folder."""
+    """``finished``, ``invalid``, ``failed`` or ``pending``, from the files in the cell's folder.
+
+    ``invalid``: a ``record.json`` that is not a good record of this cell (empty, cut, edited:
+    :func:`pbrl_envs.benchmark.records.record_problem`); such a cell is run again.
+    """
     folder = _cell_dir(out, cell)
     if (folder / "record.json").exists():
-        return "finished"
+        problem = read_record(folder / "record.json", dataclasses.asdict(cell))[1]
+        return "finished" if problem is None else "invalid"
     return "failed" if (folder / "error.json").exists() else "pending"
 
 
+def read_records(out: str | Path) -> tuple[list[dict[str, Any]], dict[Path, str]]:
+    """The good records of a sweep folder in folder-name order, and what is wrong with each other one."""
+    records, invalid = [], {}
+    for path in sorted(Path(out).glob("cells/*/record.json")):
+        record, problem = read_record(path)
+        if record is not None and Cell(**record["cell"]).key != path.parent.name:
+            record, problem = None, f"it is the record of another cell ({Cell(**record['cell']).key})"
+        if record is None:
+            invalid[path] = str(problem)
+        else:
+            records.append(record)
+    return records, invalid
+
+
 def load_records(out: str | Path) -> list[dict[str, Any]]:
-    """Every finished cell's record in a sweep folder, in folder-name order."""
-    return [json.loads(p.read_text()) for p in sorted(Path(out).glob("cells/*/record.json"))]
+    """Every finished cell's good record in a sweep folder, in folder-name order (:func:`read_records`)."""
+    return read_records(out)[0]
 
 
 def _cell_dir(out: Path, cell: Cell) -> Path:
