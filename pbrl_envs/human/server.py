@@ -1,17 +1,22 @@
 """The labelling web app: one page, a two-call JSON API and the clips, over a :class:`LabelStore`.
 
-Standard library only (``http.server``). Every request (the page, the API, the clips) must carry a
-labeller's token, as ``?token=...`` or as ``Authorization: Bearer ...``; anything else is answered 401.
-The page and the API never show which run, env or algorithm a pair comes from: a pair is its random id
-and two clip URLs, and a waiting run is its number, its newest session and its pending count.
+An ASGI app built on Starlette's requests and responses, served by uvicorn with its limits set
+(:class:`ServerLimits`: listen backlog, keep-alive, request-head and body timeouts, connections, header
+and body sizes). Every request (the page, the API, the clips) must carry a labeller's token, as
+``?token=...`` or as ``Authorization: Bearer ...``; anything else is answered 401. The page and the API
+never show which run, env or algorithm a pair comes from: a pair is its random id and two clip URLs, and
+a waiting run is its number, its newest session and its pending count.
 
-Routes:
+Routes (matched on the request path exactly as sent: no decoding, no normalisation):
     ``GET /``: the labelling page (``static/index.html``).
     ``GET /api/next``: ``{"pair": {"id", "clips"} | null, "labeller", "answered", "waiting"}``; the pair is
     leased to the labeller (:meth:`LabelStore.next_pair`), null when none is free.
     ``POST /api/label``: body ``{"pair": ID, "label": "left" | "right" | "equal" | "skip"}``; 200
-    ``{"stored": true}``, 409 when the pair was answered already, 400 for a malformed body, 404 for a
-    pair this labeller cannot answer, 413 for a body over :data:`MAX_BODY_BYTES`.
+    ``{"stored": true}``; 409 ``{"stored": false, "reason": "answered" | "leased"}`` when the pair was
+    answered already (``"by_you"``: by this labeller, e.g. a resent answer whose first reply was lost) or
+    is leased to another labeller; 400 for a malformed body, 404 for a pair this
+    labeller cannot answer, 408 for a body that does not arrive in time, 413 for a body over
+    :data:`MAX_BODY_BYTES`.
     ``GET /clip/<pair id>/<0|1>``: the side's animated WebP, found only through
     :meth:`LabelStore.clip_for` (the request path never becomes a file path).
 
@@ -32,21 +37,31 @@ From a shell: ``pbrl-label serve --dir LABEL_DIR [--host 127.0.0.1] [--port 8765
 
 from __future__ import annotations
 
+import asyncio
+import errno
 import ipaddress
 import json
 import re
 import socket
 import sys
-import traceback
+import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs
 
-from pbrl_envs.human.store import LABEL_VALUES, LEASE_SECONDS, LabelStore
+import anyio
+import uvicorn
+from starlette.middleware.errors import ServerErrorMiddleware
+from starlette.requests import ClientDisconnect, Request
+from starlette.responses import Response
+from starlette.types import Receive, Scope, Send
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+from pbrl_envs.human.store import LABEL_VALUES, LEASE_SECONDS, LabelStore, PairLeased
 
 MAX_BODY_BYTES = 4096
 """The largest ``POST /api/label`` body accepted; a larger one is answered 413."""
@@ -69,11 +84,14 @@ SECURITY_HEADERS = {
     "Cross-Origin-Resource-Policy": "same-origin",
     "Cache-Control": "no-store",
 }
-"""Sent with every response."""
+"""Sent with every response, the server's own error answers included."""
 
 _CLIP_PATH = re.compile(r"/clip/([0-9a-f]{32})/([01])")
 _CONTENT_LENGTH = re.compile(r"[0-9]{1,12}")
 _ALLOWED_METHODS = "GET, POST"
+_TOO_LARGE = "the request's line and headers exceed {} bytes"
+_LINGER_S = 1.0
+"""After refusing a request head, what the client still sends is dropped until it pauses this long."""
 _UNAUTHORIZED_PAGE = (
     b"<!doctype html><meta charset='utf-8'><title>Token needed</title>"
     b"<p>This page needs your labeller token: open the link you were given, "
@@ -81,30 +99,463 @@ _UNAUTHORIZED_PAGE = (
 )
 
 
-class LabelServer(ThreadingHTTPServer):
-    """A threading HTTP server that answers labelling requests from one :class:`LabelStore`.
+@dataclass(frozen=True)
+class ServerLimits:
+    """What one labelling server accepts; the defaults fit a lab of labellers on one machine's page.
+
+    Attributes:
+        backlog: Connections the kernel queues before the server accepts them (``listen``'s backlog).
+        keep_alive_s: An idle kept-alive connection is closed after this many seconds (whole seconds).
+        request_timeout_s: A request's line and headers must arrive within this many seconds of the
+            connection (or of the previous answer); a client that trickles them is answered 408 and closed.
+        body_timeout_s: A ``POST`` body must arrive within this many seconds of its headers (else 408).
+        max_connections: Open connections beyond this are answered 503 (uvicorn's concurrency limit).
+        max_header_bytes: A request line plus headers over this many bytes is answered 431 and closed.
+        store_threads: Threads that run the store's SQLite calls (the rest of the server is one event
+            loop, so a slow client holds no thread).
+        shutdown_s: Seconds :meth:`LabelServer.shutdown` waits for requests in flight.
+    """
+
+    backlog: int = 1024
+    keep_alive_s: int = 5
+    request_timeout_s: float = 10.0
+    body_timeout_s: float = 10.0
+    max_connections: int = 256
+    max_header_bytes: int = 8192
+    store_threads: int = 8
+    shutdown_s: int = 5
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+                raise ValueError(f"ServerLimits.{name} must be a positive number, got {value!r}")
+
+
+class LabelServer:
+    """A bound labelling server over one :class:`LabelStore` (uvicorn, on a socket bound at construction).
+
+    The interface of ``socketserver``'s servers: :meth:`serve_forever` (from any thread), :meth:`shutdown`
+    (from another thread; it returns once serving stopped), :meth:`server_close`, :attr:`server_address`.
 
     Args:
         address: ``(host, port)`` to bind; port 0 picks a free one (see ``server_address``).
         store: The labelling directory served.
         log_errors: Write one compact line per refused request (status >= 400) to stderr; never tokens.
+        limits: The server's limits.
+
+    Raises:
+        ValueError: The address cannot be served: the port is in use or out of range, the host does not
+            resolve or is not an address of this machine (one line, naming it).
     """
 
-    daemon_threads = True
-
-    def __init__(self, address: tuple[str, int], store: LabelStore, *, log_errors: bool = False) -> None:
-        if ":" in address[0]:
-            self.address_family = socket.AF_INET6
+    def __init__(
+        self,
+        address: tuple[str, int],
+        store: LabelStore,
+        *,
+        log_errors: bool = False,
+        limits: ServerLimits | None = None,
+    ) -> None:
         self.store = store
         self.log_errors = log_errors
-        self.page = _load_page()
-        super().__init__(address, _Handler)
+        self.limits = limits or ServerLimits()
+        self.socket = _bind(address[0], address[1], self.limits.backlog)
+        self.server_address = self.socket.getsockname()
+        app = LabelApp(store, self.limits, log=self._log if log_errors else None)
+        config = uvicorn.Config(
+            ServerErrorMiddleware(app, handler=_internal_error),
+            http=_protocol_class(self.limits, self._log if log_errors else None),
+            lifespan="off",
+            log_config=None,
+            log_level="error",
+            access_log=False,
+            server_header=False,
+            date_header=True,
+            headers=[("Server", "pbrl-label"), *SECURITY_HEADERS.items()],
+            backlog=self.limits.backlog,
+            timeout_keep_alive=self.limits.keep_alive_s,
+            limit_concurrency=self.limits.max_connections,
+            h11_max_incomplete_event_size=self.limits.max_header_bytes,
+            timeout_graceful_shutdown=self.limits.shutdown_s,
+        )
+        self._server = uvicorn.Server(config)
+        self._stopped = threading.Event()
+        self._stopped.set()
 
     @property
     def url(self) -> str:
         """The base URL the server listens on, such as ``http://127.0.0.1:8765``."""
         host, port = self.server_address[:2]
         return f"http://[{host}]:{port}" if ":" in str(host) else f"http://{host}:{port}"
+
+    @property
+    def open_connections(self) -> int:
+        """Connections the server holds right now."""
+        return len(self._server.server_state.connections)
+
+    def serve_forever(self, poll_interval: float | None = None) -> None:
+        """Serve until :meth:`shutdown` (or Ctrl-C in the main thread); ``poll_interval`` is not needed."""
+        self._stopped.clear()
+        try:
+            self._server.run(sockets=[self.socket])
+        finally:
+            self._stopped.set()
+
+    def shutdown(self) -> None:
+        """Stop :meth:`serve_forever` (running in another thread) and wait until it has returned."""
+        self._server.should_exit = True
+        self._stopped.wait()
+
+    def server_close(self) -> None:
+        """Close the listening socket."""
+        self.socket.close()
+
+    def _log(self, method: str, path: str, status: int) -> None:
+        sys.stderr.write(f"pbrl-label: {method or '-'} {path[:200]} -> {status}\n")
+
+
+def _bind(host: str, port: int, backlog: int) -> socket.socket:
+    """A listening TCP socket on ``host:port``; a ``ValueError`` saying why it cannot be had."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ValueError(f"port must be 0..65535 (0: a free one), got {port!r}")
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(
+            host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
+        )[0]
+    except (socket.gaierror, UnicodeError) as error:
+        reason = error.strerror if isinstance(error, socket.gaierror) else str(error)
+        raise ValueError(f"cannot serve on host {host!r}: it does not resolve ({reason})") from None
+    listener = socket.socket(family, kind, proto)
+    try:
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listener.bind(address)
+        listener.listen(backlog)
+    except OSError as error:
+        listener.close()
+        reasons = {
+            errno.EADDRINUSE: "the port is in use (pick another with --port, or 0 for a free one)",
+            errno.EADDRNOTAVAIL: "the host is not an address of this machine",
+            errno.EACCES: "permission denied (ports below 1024 need privileges)",
+        }
+        reason = reasons.get(error.errno, error.strerror or str(error))
+        raise ValueError(f"cannot serve on {host}:{port}: {reason}") from None
+    listener.setblocking(False)
+    return listener
+
+
+# ------------------------------------------------------------------------------------- the app
+class LabelApp:
+    """The ASGI app: authenticate, route on the raw path, answer. Only GET and POST exist (else 405).
+
+    Args:
+        store: The labelling directory.
+        limits: The body timeout and the store's thread count are read from it.
+        log: Called with (method, path without query, status) for every refused request, if given.
+    """
+
+    def __init__(
+        self,
+        store: LabelStore,
+        limits: ServerLimits,
+        log: Callable[[str, str, int], None] | None = None,
+    ) -> None:
+        self.store = store
+        self.limits = limits
+        self.log = log
+        self.page = _load_page()
+        self._limiter: anyio.CapacityLimiter | None = None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        """Answer one HTTP request (other ASGI scopes, such as websockets, are not served)."""
+        if scope["type"] != "http":
+            return
+        request = Request(scope, receive)
+        head = (
+            len(scope["raw_path"])
+            + len(scope["query_string"])
+            + sum(len(k) + len(v) for k, v in scope["headers"])
+        )
+        if head > self.limits.max_header_bytes:  # a whole head that came in one read, which h11 lets through
+            error = _TOO_LARGE.format(self.limits.max_header_bytes)
+            response = _json(
+                HTTPStatus.REQUEST_HEADER_FIELDS_TOO_LARGE, {"stored": False, "error": error}, close=True
+            )
+        else:
+            response = await self._answer(request)
+        if response is None:  # the client went away
+            return
+        if self.log is not None and response.status_code >= 400:
+            self.log(request.method, _route(request), response.status_code)
+        await response(scope, receive, send)
+
+    async def _store(self, call: Callable[..., Any], *args: Any) -> Any:
+        """Run a (blocking, SQLite) store call on one of the store's threads."""
+        if self._limiter is None:
+            self._limiter = anyio.CapacityLimiter(self.limits.store_threads)
+        return await anyio.to_thread.run_sync(call, *args, limiter=self._limiter)
+
+    async def _answer(self, request: Request) -> Response | None:
+        if request.method not in ("GET", "POST"):
+            await self._drain(request)
+            error = f"method {request.method} is not allowed; use GET or POST"
+            return _json(
+                HTTPStatus.METHOD_NOT_ALLOWED, {"error": error}, {"Allow": _ALLOWED_METHODS}, close=True
+            )
+        labeller = await self._store(self.store.labeller_for_token, _token(request))
+        path = _route(request)
+        if request.method == "POST":
+            if labeller is not None and path == "/api/label":
+                return await self._post_label(request, labeller)
+            await self._drain(request)
+            return _unauthorized(page=False) if labeller is None else _not_found(close=True)
+        if labeller is None:
+            return _unauthorized(page=path == "/")
+        if path == "/":
+            return _response(HTTPStatus.OK, self.page, "text/html; charset=utf-8")
+        if path == "/api/next":
+            return _json(HTTPStatus.OK, await self._store(_next_payload, self.store, labeller))
+        if match := _CLIP_PATH.fullmatch(path):
+            return await self._clip(match.group(1), int(match.group(2)), labeller)
+        return _not_found()
+
+    async def _clip(self, pair_id: str, side: int, labeller: str) -> Response:
+        def read() -> bytes | None:
+            try:
+                path = self.store.clip_for(pair_id, side, labeller)
+                return None if path is None or path.parent != self.store.clip_dir else path.read_bytes()
+            except (OSError, ValueError):
+                return None
+
+        data = await self._store(read)
+        return _not_found() if data is None else _response(HTTPStatus.OK, data, "image/webp")
+
+    async def _post_label(self, request: Request, labeller: str) -> Response | None:
+        body = await self._read_body(request)
+        if not isinstance(body, bytes):
+            return body
+        try:
+            pair_id, answer = _parse_label_body(body)
+            stored = await self._store(
+                lambda: self.store.record_label(pair_id, answer, labeller, holder_only=True)
+            )
+        except ValueError as error:
+            return _json(HTTPStatus.BAD_REQUEST, {"stored": False, "error": str(error)})
+        except KeyError as error:
+            return _json(HTTPStatus.NOT_FOUND, {"stored": False, "error": str(error.args[0])})
+        except PairLeased as error:
+            return _json(HTTPStatus.CONFLICT, {"stored": False, "reason": "leased", "error": str(error)})
+        if stored:
+            return _json(HTTPStatus.OK, {"stored": True})
+        (first,) = await self._store(self.store.labels, [pair_id])
+        error = f"pair {pair_id} was answered already; the first answer stands"
+        by_you = first.labeller == labeller
+        return _json(
+            HTTPStatus.CONFLICT, {"stored": False, "reason": "answered", "by_you": by_you, "error": error}
+        )
+
+    async def _read_body(self, request: Request) -> bytes | Response | None:
+        """The request body; or the 400, 408, 411, 413 or 415 answer to a refused one; ``None``: gone."""
+        lengths = request.headers.getlist("content-length")
+        length = _declared_length(request)
+        content_type = request.headers.get("content-type", "").partition(";")[0].strip().lower()
+        refusal: tuple[HTTPStatus, str] | None = None
+        if "transfer-encoding" in request.headers:
+            refusal = HTTPStatus.LENGTH_REQUIRED, "send the body with a Content-Length, not chunked"
+        elif not lengths:
+            refusal = HTTPStatus.LENGTH_REQUIRED, "a Content-Length header is needed"
+        elif length is None:
+            refusal = HTTPStatus.BAD_REQUEST, f"Content-Length {', '.join(lengths)!r} is not one byte count"
+        elif length > MAX_BODY_BYTES:
+            await self._drain(request)
+            refusal = HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"the body may have at most {MAX_BODY_BYTES} bytes"
+        elif content_type != "application/json":
+            await self._drain(request)
+            refusal = HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "send the body as Content-Type: application/json"
+        if refusal is not None:
+            return _json(refusal[0], {"stored": False, "error": refusal[1]}, close=True)
+        try:
+            body = await asyncio.wait_for(request.body(), self.limits.body_timeout_s)
+        except asyncio.TimeoutError:
+            error = f"the body did not arrive within {self.limits.body_timeout_s:g} s"
+            return _json(HTTPStatus.REQUEST_TIMEOUT, {"stored": False, "error": error}, close=True)
+        except ClientDisconnect:
+            return None
+        if len(body) != length:
+            return _json(
+                HTTPStatus.BAD_REQUEST, {"stored": False, "error": "the body ended early"}, close=True
+            )
+        return body
+
+    async def _drain(self, request: Request) -> None:
+        """Read and drop a small refused body, so that closing the socket does not reset the answer."""
+        length = _declared_length(request)
+        if length is None or length > _DRAIN_BYTES or "transfer-encoding" in request.headers:
+            return
+        try:
+            await asyncio.wait_for(request.body(), self.limits.body_timeout_s)
+        except (asyncio.TimeoutError, ClientDisconnect):
+            pass
+
+
+def _route(request: Request) -> str:
+    """The request's path, exactly as sent (no decoding, no normalisation), without the query."""
+    return request.scope.get("raw_path", b"").decode("latin-1").partition("?")[0]
+
+
+def _token(request: Request) -> str | None:
+    """The token of an ``Authorization: Bearer`` header if there is one, else of ``?token=``."""
+    header = request.headers.get("authorization")
+    if header is not None:
+        scheme, _, token = header.strip().partition(" ")
+        return token.strip() if scheme.lower() == "bearer" else None
+    try:
+        query = request.scope.get("query_string", b"").decode("latin-1")
+        values = parse_qs(query, max_num_fields=32).get("token", [])
+    except ValueError:
+        return None
+    return values[0] if len(values) == 1 else None
+
+
+def _declared_length(request: Request) -> int | None:
+    """The body size of a single well-formed ``Content-Length`` header, else ``None``."""
+    lengths = request.headers.getlist("content-length")
+    if len(lengths) != 1 or not _CONTENT_LENGTH.fullmatch(lengths[0].strip()):
+        return None
+    return int(lengths[0])
+
+
+def _response(
+    status: HTTPStatus,
+    body: bytes,
+    content_type: str,
+    headers: dict[str, str] | None = None,
+    close: bool = False,
+) -> Response:
+    """An answer; uvicorn adds the :data:`SECURITY_HEADERS` to every response (its ``headers`` setting)."""
+    extra = {**(headers or {}), **({"Connection": "close"} if close else {})}
+    return Response(body, status_code=int(status), headers=extra, media_type=content_type)
+
+
+def _json(
+    status: HTTPStatus, payload: dict[str, Any], headers: dict[str, str] | None = None, close: bool = False
+) -> Response:
+    return _response(status, json.dumps(payload).encode("utf-8"), "application/json", headers, close)
+
+
+def _not_found(close: bool = False) -> Response:
+    return _json(HTTPStatus.NOT_FOUND, {"error": "not found"}, close=close)
+
+
+def _unauthorized(*, page: bool) -> Response:
+    headers = {"WWW-Authenticate": 'Bearer realm="pbrl-label"'}
+    if page:
+        return _response(HTTPStatus.UNAUTHORIZED, _UNAUTHORIZED_PAGE, "text/html; charset=utf-8", headers)
+    error = "a valid labeller token is needed: ?token=YOUR_TOKEN or 'Authorization: Bearer YOUR_TOKEN'"
+    return _json(HTTPStatus.UNAUTHORIZED, {"error": error}, headers)
+
+
+def _internal_error(request: Request, error: Exception) -> Response:
+    """An unexpected error: a bare 500 (uvicorn writes the traceback to stderr, never to the client)."""
+    return _json(HTTPStatus.INTERNAL_SERVER_ERROR, {"error": "internal error"}, close=True)
+
+
+# --------------------------------------------------------------------------- the HTTP protocol
+def _protocol_class(limits: ServerLimits, log: Callable[[str, str, int], None] | None) -> type[H11Protocol]:
+    """The h11 protocol of uvicorn with a deadline on each request's head, and JSON protocol errors.
+
+    uvicorn times out idle kept-alive connections, but a connection that has sent part of a request
+    (or nothing at all) waits for the rest forever. Here a request's line and headers must arrive
+    within ``limits.request_timeout_s`` of the connection or of the previous answer; else the client is
+    answered 408 and the connection closed. A malformed or oversized request head is answered with a
+    proper 400 status line and JSON body (with the security headers), not uvicorn's plain text.
+    """
+    security = [(name.lower().encode(), value.encode()) for name, value in SECURITY_HEADERS.items()]
+
+    class TimedH11Protocol(H11Protocol):
+        def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+            self._head_deadline: asyncio.TimerHandle | None = None
+            self._lingering: asyncio.TimerHandle | None = None
+            super().connection_made(transport)
+            self._arm_head_deadline()
+
+        def _arm_head_deadline(self) -> None:
+            self._disarm_head_deadline()
+            self._head_deadline = self.loop.call_later(limits.request_timeout_s, self._head_timed_out)
+
+        def _disarm_head_deadline(self) -> None:
+            if self._head_deadline is not None:
+                self._head_deadline.cancel()
+                self._head_deadline = None
+
+        def handle_events(self) -> None:
+            cycle = self.cycle
+            super().handle_events()
+            if self.cycle is not cycle:  # a whole request head arrived: the app's body timeout takes over
+                self._disarm_head_deadline()
+
+        def on_response_complete(self) -> None:
+            if not self.transport.is_closing():
+                self._arm_head_deadline()  # the next request on this connection gets its own deadline
+            super().on_response_complete()  # (which may start a pipelined request: that disarms it again)
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            self._disarm_head_deadline()
+            if self._lingering is not None:
+                self._lingering.cancel()
+            super().connection_lost(exc)
+
+        def _head_timed_out(self) -> None:
+            self._head_deadline = None
+            waiting = self.cycle is None or self.cycle.response_complete
+            if waiting and not self.transport.is_closing():
+                seconds = f"{limits.request_timeout_s:g}"
+                self._refuse(HTTPStatus.REQUEST_TIMEOUT, f"the request did not arrive within {seconds} s")
+
+        def send_400_response(self, msg: str) -> None:
+            if len(self.conn.trailing_data[0]) > limits.max_header_bytes:  # h11: "receive buffer too long"
+                status, error = (
+                    HTTPStatus.REQUEST_HEADER_FIELDS_TOO_LARGE,
+                    _TOO_LARGE.format(limits.max_header_bytes),
+                )
+            else:
+                status, error = HTTPStatus.BAD_REQUEST, "malformed HTTP request"
+            if log is not None:
+                log("-", "-", status)
+            self._refuse(status, error)
+
+        def data_received(self, data: bytes) -> None:
+            if self._lingering is not None:  # refused: the rest is read and dropped (see _refuse)
+                self._lingering.cancel()
+                if self.loop.time() - self._linger_start > 5 * _LINGER_S:
+                    self.transport.close()  # a client that keeps sending gets no longer than that
+                else:
+                    self._lingering = self.loop.call_later(_LINGER_S, self.transport.close)
+                return
+            super().data_received(data)
+
+        def _refuse(self, status: HTTPStatus, error: str) -> None:
+            """Answer ``status`` outside any request cycle (none was parsed; nothing stored), then close.
+
+            The close lingers: the answer is sent with a FIN, and what the client still sends is read and
+            dropped until it pauses for :data:`_LINGER_S` (five times that at most), so that the kernel
+            does not reset the connection, and the answer with it, over unread data.
+            """
+            body = json.dumps({"stored": False, "error": error}).encode()
+            head = [f"HTTP/1.1 {int(status)} {status.phrase}".encode()]
+            headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+            for name, value in [*headers, (b"connection", b"close"), (b"server", b"pbrl-label"), *security]:
+                head.append(name + b": " + value)
+            self.transport.write(b"\r\n".join(head) + b"\r\n\r\n" + body)
+            self._disarm_head_deadline()
+            if self.transport.can_write_eof():
+                self.transport.write_eof()
+                self._linger_start = self.loop.time()
+                self._lingering = self.loop.call_later(_LINGER_S, self.transport.close)
+            else:
+                self.transport.close()
+
+    return TimedH11Protocol
 
 
 def _load_page() -> bytes:
@@ -116,221 +567,6 @@ def _load_page() -> bytes:
         raise FileNotFoundError(
             "pbrl_envs/human/static/index.html is missing from the installed package (package data)"
         ) from error
-
-
-class _Handler(BaseHTTPRequestHandler):
-    """One request: authenticate, route, answer. Only GET and POST exist; every other method is 405."""
-
-    server: LabelServer
-    protocol_version = "HTTP/1.0"
-    server_version = "pbrl-label"
-    sys_version = ""
-    timeout = 30.0
-
-    def __getattr__(self, name: str) -> Any:
-        # BaseHTTPRequestHandler looks up do_<METHOD>; every method without a handler is a 405, not a 501.
-        if name.startswith("do_"):
-            return self._method_not_allowed
-        raise AttributeError(name)
-
-    # ------------------------------------------------------------------------------- routing
-    def do_GET(self) -> None:  # noqa: N802 (the name http.server dispatches to)
-        """The page, ``/api/next`` or a clip."""
-        self._guarded(self._get)
-
-    def do_POST(self) -> None:  # noqa: N802
-        """``/api/label``."""
-        self._guarded(self._post)
-
-    def _get(self) -> None:
-        path = self._route()
-        labeller = self._labeller()
-        if labeller is None:
-            self._unauthorized(page=path == "/")
-        elif path == "/":
-            self._send(HTTPStatus.OK, self.server.page, "text/html; charset=utf-8")
-        elif path == "/api/next":
-            self._send_json(HTTPStatus.OK, _next_payload(self.server.store, labeller))
-        elif match := _CLIP_PATH.fullmatch(path):
-            self._send_clip(match.group(1), int(match.group(2)), labeller)
-        else:
-            self._not_found()
-
-    def _post(self) -> None:
-        labeller = self._labeller()
-        if labeller is None or self._route() != "/api/label":
-            self.close_connection = True
-            self._drain(self._declared_length())
-            if labeller is None:
-                self._unauthorized(page=False)
-            else:
-                self._not_found()
-        else:
-            self._post_label(labeller)
-
-    def _guarded(self, answer: Callable[[], None]) -> None:
-        """Run ``answer``; an unexpected error becomes a bare 500 (with the traceback on stderr only)."""
-        self._responded = False
-        try:
-            answer()
-        except Exception:
-            traceback.print_exc(file=sys.stderr)
-            self.close_connection = True
-            if not self._responded:
-                self._send_json(HTTPStatus.INTERNAL_SERVER_ERROR, {"error": "internal error"})
-
-    def _method_not_allowed(self) -> None:
-        self.close_connection = True
-        self._drain(self._declared_length())
-        self._send_json(
-            HTTPStatus.METHOD_NOT_ALLOWED,
-            {"error": f"method {self.command} is not allowed; use GET or POST"},
-            {"Allow": _ALLOWED_METHODS},
-        )
-
-    # ------------------------------------------------------------------------ authentication
-    def _token(self) -> str | None:
-        """The token of an ``Authorization: Bearer`` header if there is one, else of ``?token=``."""
-        header = self.headers.get("Authorization")
-        if header is not None:
-            scheme, _, token = header.strip().partition(" ")
-            return token.strip() if scheme.lower() == "bearer" else None
-        try:
-            values = parse_qs(self.path.partition("?")[2], max_num_fields=32).get("token", [])
-        except ValueError:
-            return None
-        return values[0] if len(values) == 1 else None
-
-    def _route(self) -> str:
-        """The request's path, exactly as sent (no decoding, no normalisation), without the query."""
-        return self.path.partition("?")[0]
-
-    def _labeller(self) -> str | None:
-        return self.server.store.labeller_for_token(self._token())
-
-    def _unauthorized(self, *, page: bool) -> None:
-        headers = {"WWW-Authenticate": 'Bearer realm="pbrl-label"'}
-        if page:
-            self._send(HTTPStatus.UNAUTHORIZED, _UNAUTHORIZED_PAGE, "text/html; charset=utf-8", headers)
-        else:
-            error = (
-                "a valid labeller token is needed: ?token=YOUR_TOKEN or 'Authorization: Bearer YOUR_TOKEN'"
-            )
-            self._send_json(HTTPStatus.UNAUTHORIZED, {"error": error}, headers)
-
-    # --------------------------------------------------------------------------------- clips
-    def _send_clip(self, pair_id: str, side: int, labeller: str) -> None:
-        store = self.server.store
-        try:
-            path = store.clip_for(pair_id, side, labeller)
-            data = None if path is None or path.parent != store.clip_dir else path.read_bytes()
-        except (OSError, ValueError):
-            data = None
-        if data is None:
-            self._not_found()
-        else:
-            self._send(HTTPStatus.OK, data, "image/webp")
-
-    # --------------------------------------------------------------------------------- label
-    def _post_label(self, labeller: str) -> None:
-        body = self._read_body()
-        if body is None:
-            return
-        try:
-            pair_id, answer = _parse_label_body(body)
-            stored = self.server.store.record_label(pair_id, answer, labeller)
-        except ValueError as error:
-            self._send_json(HTTPStatus.BAD_REQUEST, {"stored": False, "error": str(error)})
-        except KeyError as error:
-            self._send_json(HTTPStatus.NOT_FOUND, {"stored": False, "error": str(error.args[0])})
-        else:
-            if stored:
-                self._send_json(HTTPStatus.OK, {"stored": True})
-            else:
-                error = f"pair {pair_id} was answered already; the first answer stands"
-                self._send_json(HTTPStatus.CONFLICT, {"stored": False, "error": error})
-
-    def _read_body(self) -> bytes | None:
-        """The request body, or ``None`` after answering 400, 411, 413 or 415 for a refused one."""
-        lengths = self.headers.get_all("Content-Length") or []
-        length = self._declared_length()
-        content_type = (self.headers.get("Content-Type") or "").partition(";")[0].strip().lower()
-        refusal: tuple[HTTPStatus, str] | None = None
-        if "Transfer-Encoding" in self.headers:
-            refusal = HTTPStatus.LENGTH_REQUIRED, "send the body with a Content-Length, not chunked"
-        elif not lengths:
-            refusal = HTTPStatus.LENGTH_REQUIRED, "a Content-Length header is needed"
-        elif length is None:
-            refusal = HTTPStatus.BAD_REQUEST, f"Content-Length {', '.join(lengths)!r} is not one byte count"
-        elif length > MAX_BODY_BYTES:
-            self._drain(length)
-            refusal = HTTPStatus.REQUEST_ENTITY_TOO_LARGE, f"the body may have at most {MAX_BODY_BYTES} bytes"
-        elif content_type != "application/json":
-            self._drain(length)
-            refusal = HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "send the body as Content-Type: application/json"
-        if refusal is not None:
-            self.close_connection = True
-            self._send_json(refusal[0], {"stored": False, "error": refusal[1]})
-            return None
-        body = self.rfile.read(length)
-        if len(body) != length:
-            self.close_connection = True
-            self._send_json(HTTPStatus.BAD_REQUEST, {"stored": False, "error": "the body ended early"})
-            return None
-        return body
-
-    def _declared_length(self) -> int | None:
-        """The body size of a single well-formed ``Content-Length`` header, else ``None``."""
-        lengths = self.headers.get_all("Content-Length") or []
-        if len(lengths) != 1 or not _CONTENT_LENGTH.fullmatch(lengths[0].strip()):
-            return None
-        return int(lengths[0])
-
-    def _drain(self, length: int | None) -> None:
-        """Read and drop a small refused body, so that closing the socket does not reset the answer."""
-        if length is not None and length <= _DRAIN_BYTES and "Transfer-Encoding" not in self.headers:
-            try:
-                self.rfile.read(length)
-            except OSError:
-                pass
-
-    # ----------------------------------------------------------------------------- responses
-    def _not_found(self) -> None:
-        self._send_json(HTTPStatus.NOT_FOUND, {"error": "not found"})
-
-    def _send_json(
-        self, status: HTTPStatus, payload: dict[str, Any], headers: dict[str, str] | None = None
-    ) -> None:
-        body = json.dumps(payload).encode("utf-8")
-        self._send(status, body, "application/json", headers)
-
-    def _send(
-        self, status: HTTPStatus, body: bytes, content_type: str, headers: dict[str, str] | None = None
-    ) -> None:
-        self._responded = True
-        self.send_response(status)
-        for name, value in {**SECURITY_HEADERS, **(headers or {})}.items():
-            self.send_header(name, value)
-        self.send_header("Content-Type", content_type)
-        self.send_header("Content-Length", str(len(body)))
-        self.end_headers()
-        if self.command != "HEAD":
-            self.wfile.write(body)
-
-    def send_error(self, code: int, message: str | None = None, explain: str | None = None) -> None:
-        """Protocol errors raised by ``http.server`` itself (a bad request line, ...) as JSON."""
-        self.close_connection = True
-        self._send_json(HTTPStatus(code), {"error": message or HTTPStatus(code).phrase})
-
-    # ------------------------------------------------------------------------------- logging
-    def log_request(self, code: int | str = "-", size: int | str = "-") -> None:
-        """One compact line for a refused request, when the server logs errors; the query is left out."""
-        if self.server.log_errors and str(code).isdigit() and int(code) >= 400:
-            path = self._route() if hasattr(self, "path") else "-"
-            sys.stderr.write(f"pbrl-label: {self.command or '-'} {path[:200]} -> {code}\n")
-
-    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 (the name in http.server)
-        """Silenced: the default line would carry the request's ``?token=``."""
 
 
 def _next_payload(store: LabelStore, labeller: str) -> dict[str, Any]:
@@ -365,7 +601,12 @@ def _parse_label_body(body: bytes) -> tuple[Any, Any]:
 
 
 def make_server(
-    store: LabelStore, host: str = "127.0.0.1", port: int = 8765, *, log_errors: bool = False
+    store: LabelStore,
+    host: str = "127.0.0.1",
+    port: int = 8765,
+    *,
+    log_errors: bool = False,
+    limits: ServerLimits | None = None,
 ) -> LabelServer:
     """Bind a labelling server over ``store`` (it does not serve until ``serve_forever()``).
 
@@ -374,17 +615,22 @@ def make_server(
         host: The address to bind; the loopback default keeps the app on this machine.
         port: The TCP port; 0 picks a free one (read it from ``server.server_address[1]``).
         log_errors: Write one compact stderr line per refused request (never the token).
+        limits: The server's limits (:class:`ServerLimits`; its defaults when ``None``).
 
     Returns:
-        The bound :class:`LabelServer` (a ``ThreadingHTTPServer``).
+        The bound :class:`LabelServer`.
+
+    Raises:
+        ValueError: The address cannot be served (port in use or out of range, host unresolvable or
+            not of this machine).
     """
-    return LabelServer((host, port), store, log_errors=log_errors)
+    return LabelServer((host, port), store, log_errors=log_errors, limits=limits)
 
 
 def serve(
     directory: str | Path, host: str = "127.0.0.1", port: int = 8765, lease_s: float = LEASE_SECONDS
 ) -> None:
-    """Serve the labelling directory ``directory`` until Ctrl-C.
+    """Serve the labelling directory ``directory`` until Ctrl-C (or SIGTERM).
 
     Args:
         directory: An existing labelling directory (``LabelStore(directory, create=False)``).
@@ -394,7 +640,7 @@ def serve(
 
     Raises:
         FileNotFoundError: ``directory`` is not a labelling directory.
-        ValueError: ``lease_s`` is not positive.
+        ValueError: ``lease_s`` is not positive, or the address cannot be served.
     """
     store = LabelStore(directory, create=False, lease_s=lease_s)
     server = make_server(store, host, port, log_errors=True)

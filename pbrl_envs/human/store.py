@@ -17,7 +17,12 @@ are served by a random key across all runs) tells a labeller which run or algori
 Several people can label one experiment at once: a pair shown to one labeller is leased to them for
 ``lease_s`` seconds (renewed each time it is shown again), and nobody else is shown it meanwhile, so no
 one's time goes into an answer that would be refused. A lease that runs out (the person left) frees the
-pair for the others; if both answer after all, the first answer stands.
+pair for the others. The labelling server enforces the lease (``record_label(..., holder_only=True)``):
+an answer to a pair leased to someone else is refused (:class:`PairLeased`, a 409), so the person
+holding it can always answer it; and if two answer a free pair, the first answer stands.
+
+The directory is the experimenter's alone: it is created ``0700`` and ``labels.sqlite`` ``0600``
+(SQLite gives its WAL files the database's mode), since it holds every label and the token hashes.
 
 Example:
     >>> import tempfile
@@ -35,11 +40,12 @@ import contextlib
 import hashlib
 import io
 import json
+import os
 import re
 import secrets
 import sqlite3
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -177,6 +183,10 @@ class WaitingRun:
     pending: int
 
 
+class PairLeased(Exception):
+    """An answer to a pair that is leased to another labeller (shown on their page); nothing was stored."""
+
+
 def new_pair_id() -> str:
     """A fresh random pair id (32 hex digits); random by design, so it carries no run information."""
     return secrets.token_hex(16)
@@ -222,16 +232,26 @@ class LabelStore:
         create: Create it when missing; with ``False`` a missing directory is an error (the server and
             the exporter use this, so that a typo does not silently start an empty experiment).
         lease_s: How long a pair shown to one labeller (:meth:`next_pair`) is kept from the others.
+        clock: The time in seconds that leases and answers are stamped with (``time.time``; a test may
+            pass its own to step leases deterministically).
 
     Raises:
         FileNotFoundError: ``create=False`` and there is no database in ``directory``.
         ValueError: The database has another schema version, or ``lease_s`` is not positive.
     """
 
-    def __init__(self, directory: str | Path, *, create: bool = True, lease_s: float = LEASE_SECONDS) -> None:
+    def __init__(
+        self,
+        directory: str | Path,
+        *,
+        create: bool = True,
+        lease_s: float = LEASE_SECONDS,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
         if isinstance(lease_s, bool) or not isinstance(lease_s, int | float) or not lease_s > 0:
             raise ValueError(f"lease_s must be a positive number of seconds, got {lease_s!r}")
         self.lease_s = float(lease_s)
+        self.clock = clock
         self.directory = Path(directory).resolve()
         self.clip_dir = self.directory / "clips"
         """Where the clips are; the server serves nothing outside it."""
@@ -241,7 +261,12 @@ class LabelStore:
                 f"{self.directory} is not a labelling directory (no labels.sqlite); it is created by the "
                 "first query of a run with the human teacher, or by 'pbrl-label add-labeller'"
             )
-        self.clip_dir.mkdir(parents=True, exist_ok=True)
+        _private_directory(self.directory)
+        _private_directory(self.clip_dir)
+        try:  # SQLite would create it world-readable (umask 022); its WAL files copy this mode
+            os.close(os.open(self.database, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+        except FileExistsError:
+            pass
         with self._transaction(write=True) as db:
             for statement in filter(str.strip, _SCHEMA.split(";")):
                 db.execute(statement)
@@ -288,7 +313,7 @@ class LabelStore:
         with self._transaction(write=True) as db:
             if db.execute("SELECT 1 FROM labellers WHERE name = ?", (name,)).fetchone():
                 raise ValueError(f"labeller {name!r} already exists in {self.directory}")
-            db.execute("INSERT INTO labellers VALUES (?, ?, ?)", (name, _token_hash(token), time.time()))
+            db.execute("INSERT INTO labellers VALUES (?, ?, ?)", (name, _token_hash(token), self.clock()))
         return token
 
     def labellers(self) -> list[str]:
@@ -336,7 +361,7 @@ class LabelStore:
             number = db.execute("SELECT COALESCE(MAX(number), 0) + 1 FROM runs").fetchone()[0]
             db.execute(
                 "INSERT INTO runs VALUES (?, ?, ?, ?, ?, ?)",
-                (run, number, env_id, labeller, time.time(), json.dumps(info or {}, sort_keys=True)),
+                (run, number, env_id, labeller, self.clock(), json.dumps(info or {}, sort_keys=True)),
             )
         return int(number)
 
@@ -369,7 +394,7 @@ class LabelStore:
 
     def add_pairs(self, run: str, session: int, pairs: Sequence[NewPair]) -> None:
         """Queue ``pairs`` of one feedback session of ``run`` for labelling, all in one transaction."""
-        now = time.time()
+        now = self.clock()
         with self._transaction(write=True) as db:
             if db.execute("SELECT 1 FROM runs WHERE run = ?", (run,)).fetchone() is None:
                 raise ValueError(f"run {run!r} is not attached to {self.directory}: call open_run first")
@@ -430,7 +455,7 @@ class LabelStore:
         renewed); otherwise the first pair by a random key across every run that nobody else holds.
         ``None`` when every pair they may answer is answered or held by someone else.
         """
-        now = time.time()
+        now = self.clock()
         with self._transaction(write=True) as db:
             row = db.execute(
                 f"SELECT p.pair_id, p.clip0, p.clip1, p.swapped {_PENDING_FOR_LABELLER} "
@@ -447,11 +472,19 @@ class LabelStore:
         pair_id, clip0, clip1, swapped = row
         return PendingPair(pair_id, clip1, clip0) if swapped else PendingPair(pair_id, clip0, clip1)
 
-    def record_label(self, pair_id: Any, answer: Any, labeller: str) -> bool:
+    def record_label(self, pair_id: Any, answer: Any, labeller: str, *, holder_only: bool = False) -> bool:
         """Store ``labeller``'s answer (``left``, ``right``, ``equal`` or ``skip``) to a pair, durably.
 
         ``left`` and ``right`` are the sides the page showed; a pair shown swapped is stored in the
         run's order (``left`` then means the second segment, label 1.0).
+
+        Args:
+            pair_id: The pair.
+            answer: The answer's name.
+            labeller: Who answers.
+            holder_only: Enforce the lease: refuse the answer when the pair is leased to another labeller
+                whose lease has not run out. The labelling server always passes ``True``; the default
+                lets the experimenter's own scripts record answers regardless of who is looking.
 
         Returns:
             ``True`` if stored; ``False`` if the pair had been answered already (the first answer stands).
@@ -459,25 +492,32 @@ class LabelStore:
         Raises:
             ValueError: A malformed pair id or answer.
             KeyError: An unknown pair id, or one this labeller may not answer.
+            PairLeased: ``holder_only`` and the pair is leased to someone else.
         """
         if not isinstance(pair_id, str) or not PAIR_ID_PATTERN.fullmatch(pair_id):
             raise ValueError(f"pair id {pair_id!r} is not 32 hex digits")
         label = parse_label(answer)
+        now = self.clock()
         with self._transaction(write=True) as db:
             row = db.execute(
-                "SELECT p.labelled, r.labeller, p.swapped FROM pairs p JOIN runs r ON r.run = p.run "
-                "WHERE pair_id = ?",
+                "SELECT p.labelled, r.labeller, p.swapped, p.leased_by, p.lease_until "
+                "FROM pairs p JOIN runs r ON r.run = p.run WHERE pair_id = ?",
                 (pair_id,),
             ).fetchone()
             if row is None or row[1] not in (None, labeller):
                 raise KeyError(f"no pair {pair_id} for labeller {labeller!r}")
             if row[0]:
                 return False
+            if holder_only and row[3] not in (None, labeller) and row[4] > now:
+                raise PairLeased(
+                    f"pair {pair_id} is being labelled by another labeller (their lease runs "
+                    f"{row[4] - now:.0f} s more); nothing was stored"
+                )
             if row[2] and label in (0.0, 1.0):
                 label = 1.0 - label
             db.execute(
                 "UPDATE pairs SET labelled = 1, label = ?, labeller = ?, labelled_at = ? WHERE pair_id = ?",
-                (label, labeller, time.time(), pair_id),
+                (label, labeller, now, pair_id),
             )
         return True
 
@@ -544,6 +584,13 @@ class LabelStore:
         with self._transaction() as db:
             rows = db.execute(query + " ORDER BY r.number, p.position", arguments).fetchall()
         return _dataset(rows)
+
+
+def _private_directory(path: Path) -> None:
+    """Make ``path`` (and missing parents) with mode 0700 for the folder itself, whatever the umask."""
+    if not path.is_dir():
+        path.mkdir(parents=True, exist_ok=True)
+        path.chmod(0o700)
 
 
 def _stored(row: tuple[Any, ...] | None) -> StoredLabel | None:
