@@ -231,3 +231,60 @@ def test_a_pair_another_labeller_holds_is_not_shown_and_the_page_says_why(browse
     page.wait_for_function("() => document.getElementById('status').textContent === 'Nothing to label yet'")
     assert [row.labeller for row in store.labels([shown, held_by_bob])] == ["alice", "bob"]
     page.close()
+
+
+def test_an_answer_whose_request_failed_is_sent_again_until_it_is_stored(browser, served):
+    store, server = served
+    token, pair_ids = alice_and_bob_on_one_run(store, 2)
+    page = browser.new_page()
+    page.set_default_timeout(TIMEOUT_S * 1000)
+    posts: list[str] = []
+
+    def flaky_network(route: Any) -> None:
+        posts.append(route.request.post_data)
+        if len(posts) == 1:
+            route.abort("connectionreset")  # never reached the server
+        elif len(posts) == 2:
+            route.fulfill(status=503, body="busy")  # the server was overloaded
+        else:
+            route.continue_()
+
+    page.route("**/api/label", flaky_network)
+    page.goto(f"{server.url}/?token={token}")
+    first = shown_pair(page, None)
+    page.click("#btn-left")
+    page.wait_for_function("() => document.getElementById('status').textContent.includes('sending it again')")
+    second = shown_pair(page, first)
+    assert [json.loads(body) for body in posts] == [{"pair": first, "label": "left"}] * 3
+    assert page.text_content("#status") == "Your answer was saved."
+    assert page.text_content("#answered") == "1 answered by you"
+    row = store.labels([first])[0]
+    assert (row.labelled, row.label, row.labeller) == (True, 0.0, "alice")
+    assert second in pair_ids and not store.labels([second])[0].labelled
+    page.close()
+
+
+def test_an_answer_whose_reply_was_lost_is_sent_again_and_not_counted_twice(browser, served):
+    store, server = served
+    token, pair_ids = alice_and_bob_on_one_run(store, 2)
+    page = browser.new_page()
+    page.set_default_timeout(TIMEOUT_S * 1000)
+    posts: list[str] = []
+
+    def lost_reply(route: Any) -> None:
+        posts.append(route.request.post_data)
+        if len(posts) == 1:
+            route.fetch()  # the server stores it ...
+            route.abort("connectionreset")  # ... but the reply never reaches the page
+        else:
+            route.continue_()
+
+    page.route("**/api/label", lost_reply)
+    page.goto(f"{server.url}/?token={token}")
+    first = shown_pair(page, None)
+    page.click("#btn-right")
+    shown_pair(page, first)
+    assert len(posts) == 2 and json.loads(posts[1]) == {"pair": first, "label": "right"}
+    assert page.text_content("#status") == "Your answer to that pair was saved already; here is the next one."
+    assert store.answered_by("alice") == 1 and store.labels([first])[0].label == 1.0
+    page.close()
