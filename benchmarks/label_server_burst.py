@@ -1,35 +1,40 @@
 """Answers/s of ``pbrl-label serve`` under bursts of simultaneous answers, and how many are lost.
 
 The server runs as its own process (``python -m pbrl_envs.human.cli serve --port 0``), as labellers meet
-it. Each round, ``--clients`` threads wait at a barrier and then each POST one answer to ``/api/label``
-on a fresh connection at the same instant (a burst); the round ends when every answer is stored or has
-failed. A failed answer is one whose connection was refused or reset, or that got no 200: with the
-standard library's ``http.server`` (listen backlog 5) some answers of a 16-answer burst are reset by the
-kernel. Nothing is retried, so the failures are counted, not hidden.
+it. Answers arrive in bursts: every ``--every`` seconds ``--clients`` connections are opened at once
+(non-blocking connects from one thread, microseconds apart, so the burst does not depend on how client
+threads are scheduled), whether or not the server is done with the earlier bursts, and each sends one
+answer to ``/api/label`` (``Connection: close``). An answer fails when its connection is reset or refused
+or it gets no 200; nothing is retried beyond what TCP does itself, so failures are counted, not hidden.
+The standard library's ``http.server`` listens with a backlog of 5: when its accept loop falls behind,
+the kernel drops the SYNs past it (``listen_overflows``, from ``/proc/net/netstat``: the whole network
+namespace, so other programs' drops would count too) and the clients retry them 1 s, 3 s, ... later.
+Answers/s = answers stored / the block's time from its first burst to its last answer.
 
 ``--baseline-rev REV`` also measures the server of git revision ``REV`` (its ``pbrl_envs`` extracted with
 ``git archive`` into a temporary folder and put first on ``PYTHONPATH``), alternating with the working
 tree's in ``--repeats`` blocks, so that machine noise hits both alike; the ratio is the median of the
 per-block ratios. Run:
 
-    .venv/bin/python benchmarks/label_server_burst.py --clients 16 --rounds 40 --repeats 3 \
+    .venv/bin/python benchmarks/label_server_burst.py --clients 16 --every 0.05 --rounds 40 --repeats 3 \
         --baseline-rev e9b6eec --out benchmarks/results/label_server_burst.json
 """
 
 from __future__ import annotations
 
 import argparse
-import http.client
+import errno
 import json
 import os
 import platform
 import re
+import selectors
+import socket
 import statistics
 import subprocess
 import sys
 import tarfile
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -74,7 +79,11 @@ def start_server(directory: Path, pythonpath: str | None) -> tuple[subprocess.Po
     if pythonpath is not None:
         env["PYTHONPATH"] = pythonpath + os.pathsep + env.get("PYTHONPATH", "")
     command = [sys.executable, "-m", "pbrl_envs.human.cli", "serve", "--dir", str(directory), "--port", "0"]
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+    # Not from the repository's root: "python -m" puts the working directory first on sys.path, which
+    # would shadow the baseline's PYTHONPATH with the working tree's pbrl_envs.
+    server = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, cwd=directory.parent
+    )
     for line in server.stdout:
         found = re.search(r"Open http://([^/:]+):(\d+)/", line)
         if found:
@@ -82,63 +91,115 @@ def start_server(directory: Path, pythonpath: str | None) -> tuple[subprocess.Po
     raise RuntimeError("the server did not print its address")
 
 
-def post_answer(host: str, port: int, token: str, pair_id: str) -> tuple[bool, float, str]:
-    """One answer on a fresh connection: (stored, seconds, outcome)."""
+def answer_request(host: str, port: int, token: str, pair_id: str) -> bytes:
+    """One ``POST /api/label`` with ``Connection: close`` (so that the answer ends with the connection)."""
     body = json.dumps({"pair": pair_id, "label": "left"}).encode()
-    headers = {"Authorization": f"Bearer {token}", "Content-Type": "application/json"}
+    head = (
+        f"POST /api/label HTTP/1.1\r\nHost: {host}:{port}\r\nAuthorization: Bearer {token}\r\n"
+        f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\nConnection: close\r\n\r\n"
+    )
+    return head.encode() + body
+
+
+def bursts(
+    host: str, port: int, requests: list[bytes], size: int, every_s: float, patience_s: float = 120.0
+) -> list[tuple[str, float]]:
+    """Send ``requests`` in bursts of ``size`` every ``every_s`` seconds, done or not with the earlier ones.
+
+    Each burst opens its connections at once (non-blocking connects from this one thread, microseconds
+    apart), each connection sends its request and reads the answer until the server closes it. The
+    arrivals do not wait for the server (an open loop), as labellers do not.
+
+    Returns:
+        Each request's (outcome, seconds from its burst's start): the HTTP status, or the error that ended
+        it (``ConnectionResetError``, ``ConnectionRefusedError``, ``timeout``).
+    """
+    selector = selectors.DefaultSelector()
+    results: dict[int, tuple[str, float]] = {}
     started = time.perf_counter()
-    connection = http.client.HTTPConnection(host, port, timeout=30)
+    launched = 0
+
+    def finish(sock: socket.socket, state: dict, outcome: str) -> None:
+        results[state["index"]] = (outcome, time.perf_counter() - state["t0"])
+        selector.unregister(sock)
+        sock.close()
+
+    while len(results) < len(requests) and time.perf_counter() - started < patience_s:
+        due = started + (launched // size) * every_s
+        if launched < len(requests) and time.perf_counter() >= due:
+            t0 = time.perf_counter()
+            for index in range(launched, min(launched + size, len(requests))):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                sock.setblocking(False)
+                sock.connect_ex((host, port))
+                state = {"index": index, "out": requests[index], "in": b"", "t0": t0}
+                selector.register(sock, selectors.EVENT_WRITE, state)
+            launched = min(launched + size, len(requests))
+            continue
+        wait = max(0.0, started + (launched // size) * every_s - time.perf_counter())
+        for key, mask in selector.select(timeout=wait if launched < len(requests) else 1.0):
+            sock, state = key.fileobj, key.data
+            try:
+                if mask & selectors.EVENT_WRITE:
+                    error = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
+                    if error:
+                        raise OSError(error, os.strerror(error))
+                    state["out"] = state["out"][sock.send(state["out"]) :]
+                    if not state["out"]:
+                        selector.modify(sock, selectors.EVENT_READ, state)
+                elif chunk := sock.recv(65536):
+                    state["in"] += chunk
+                else:
+                    status = state["in"].split(b" ", 2)[1].decode() if state["in"] else "closed-empty"
+                    finish(sock, state, status)
+            except OSError as error:
+                name = {
+                    errno.ECONNRESET: "ConnectionResetError",
+                    errno.ECONNREFUSED: "ConnectionRefusedError",
+                }
+                finish(sock, state, name.get(error.errno, type(error).__name__))
+    for key in list(selector.get_map().values()):
+        finish(key.fileobj, key.data, "timeout")
+    return [results[i] for i in range(len(requests))]
+
+
+def listen_overflows() -> int | None:
+    """The kernel's count of connections dropped because an accept queue was full (this network namespace)."""
     try:
-        connection.request("POST", "/api/label", body, headers)
-        response = connection.getresponse()
-        response.read()
-        outcome = str(response.status)
-    except (OSError, http.client.HTTPException) as error:
-        outcome = type(error).__name__
-    finally:
-        connection.close()
-    return outcome == "200", time.perf_counter() - started, outcome
+        lines = Path("/proc/net/netstat").read_text().splitlines()
+    except OSError:
+        return None
+    for names, values in zip(lines[::2], lines[1::2], strict=False):
+        if names.startswith("TcpExt:"):
+            return int(dict(zip(names.split(), values.split(), strict=True))["ListenOverflows"])
+    return None
 
 
 def burst_block(
-    directory: Path, tokens: list[str], clients: int, rounds: int, pythonpath: str | None
+    directory: Path, tokens: list[str], clients: int, rounds: int, every_s: float, pythonpath: str | None
 ) -> dict:
-    """``rounds`` bursts of ``clients`` answers against a fresh server process."""
+    """``rounds`` bursts of ``clients`` answers, one every ``every_s`` s, against a fresh server process."""
     ids = pending_ids(directory)[: clients * rounds]
     server, host, port = start_server(directory, pythonpath)
+    overflows_before = listen_overflows()
     try:
+        requests = [
+            answer_request(host, port, tokens[i % len(tokens)], pair_id) for i, pair_id in enumerate(ids)
+        ]
+        started = time.perf_counter()
+        results = bursts(host, port, requests, clients, every_s)
+        busy = time.perf_counter() - started
         outcomes: dict[str, int] = {}
-        latencies: list[float] = []
-        stored = 0
-        barrier = threading.Barrier(clients + 1)
-        results: list[tuple[bool, float, str] | None] = [None] * clients
-
-        def client(slot: int) -> None:
-            for round_ in range(rounds):
-                barrier.wait()
-                pair_id = ids[round_ * clients + slot]
-                results[slot] = post_answer(host, port, tokens[slot % len(tokens)], pair_id)
-                barrier.wait()
-
-        threads = [threading.Thread(target=client, args=(slot,), daemon=True) for slot in range(clients)]
-        for thread in threads:
-            thread.start()
-        busy = 0.0
-        for _ in range(rounds):
-            barrier.wait()  # the burst starts
-            started = time.perf_counter()
-            barrier.wait()  # every answer of the burst came back (or failed)
-            busy += time.perf_counter() - started
-            for ok, seconds, outcome in results:  # type: ignore[misc]
-                stored += ok
-                latencies.append(seconds)
-                outcomes[outcome] = outcomes.get(outcome, 0) + 1
-        for thread in threads:
-            thread.join()
+        for outcome, _ in results:
+            outcomes[outcome] = outcomes.get(outcome, 0) + 1
+        latencies = [seconds for _, seconds in results]
     finally:
+        overflows_after = listen_overflows()
         server.terminate()
         server.wait(timeout=30)
     sent = clients * rounds
+    stored = outcomes.get("200", 0)
+    overflows = None if overflows_before is None else overflows_after - overflows_before
     return {
         "sent": sent,
         "stored": stored,
@@ -149,7 +210,20 @@ def burst_block(
         "answers_per_second": stored / busy,
         "latency_p50_ms": 1000 * statistics.median(latencies),
         "latency_p95_ms": 1000 * float(np.percentile(latencies, 95)),
+        "latency_max_ms": 1000 * max(latencies),
+        "listen_overflows": overflows,
     }
+
+
+def server_source(pythonpath: str | None, cwd: Path) -> str:
+    """Where the server process imports ``pbrl_envs.human.server`` from (the baseline must be the old one)."""
+    env = dict(os.environ)
+    if pythonpath is not None:
+        env["PYTHONPATH"] = pythonpath + os.pathsep + env.get("PYTHONPATH", "")
+    code = "import pbrl_envs.human.server as s; print(s.__file__)"
+    return subprocess.run(
+        [sys.executable, "-c", code], env=env, cwd=cwd, capture_output=True, text=True, check=True
+    ).stdout.strip()
 
 
 def extract_revision(revision: str, into: Path) -> str:
@@ -170,6 +244,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clients", type=int, default=16, help="answers per burst (16)")
     parser.add_argument("--rounds", type=int, default=40, help="bursts per block (40)")
+    parser.add_argument("--every", type=float, default=0.1, help="seconds between bursts (0.1)")
     parser.add_argument("--repeats", type=int, default=3, help="blocks per server (3)")
     parser.add_argument("--labellers", type=int, default=4, help="labellers the clients answer as (4)")
     parser.add_argument("--baseline-rev", help="also measure the server of this git revision")
@@ -188,16 +263,23 @@ def main() -> None:
             (scratch_path / "baseline").mkdir()
             baseline_commit = extract_revision(args.baseline_rev, scratch_path / "baseline")
             servers = {f"baseline {args.baseline_rev}": str(scratch_path / "baseline"), **servers}
+        sources = {name: server_source(pythonpath, scratch_path) for name, pythonpath in servers.items()}
+        for name, source in sources.items():
+            print(f"{name}: {source}")
+        if args.baseline_rev:
+            assert sources[f"baseline {args.baseline_rev}"].startswith(scratch), sources
         blocks: dict[str, list[dict]] = {name: [] for name in servers}
         for repeat in range(args.repeats):
             for name, pythonpath in servers.items():
                 directory = scratch_path / f"labels-{repeat}-{len(blocks[name])}-{name.split()[0]}"
                 tokens = fill_store(directory, per_block, args.labellers)
-                block = burst_block(directory, tokens, args.clients, args.rounds, pythonpath)
+                block = burst_block(directory, tokens, args.clients, args.rounds, args.every, pythonpath)
                 blocks[name].append(block)
                 print(
                     f"{name:>20} block {repeat}: {block['answers_per_second']:7.1f} answers/s, "
-                    f"{block['failed']}/{block['sent']} failed {block['outcomes']}",
+                    f"{block['failed']}/{block['sent']} failed {block['outcomes']}, "
+                    f"p95 {block['latency_p95_ms']:.0f} ms, max {block['latency_max_ms']:.0f} ms, "
+                    f"{block['listen_overflows']} SYNs dropped (accept queue full)",
                     flush=True,
                 )
     summary: dict[str, Any] = {}
@@ -207,6 +289,7 @@ def main() -> None:
             "failed": sum(b["failed"] for b in runs),
             "sent": sum(b["sent"] for b in runs),
             "latency_p95_ms_median": statistics.median(b["latency_p95_ms"] for b in runs),
+            "listen_overflows": sum(b["listen_overflows"] or 0 for b in runs),
         }
     if args.baseline_rev:
         base, now = (blocks[name] for name in servers)
@@ -220,8 +303,10 @@ def main() -> None:
             "command": "python " + " ".join(sys.argv),
             "git_commit": head,
             "baseline_commit": baseline_commit,
+            "server_sources": sources,
             "clients": args.clients,
             "rounds": args.rounds,
+            "every_s": args.every,
             "repeats": args.repeats,
             "platform": platform.platform(),
             "cpus": os.cpu_count(),

@@ -120,7 +120,7 @@ class ServerLimits:
     keep_alive_s: int = 5
     request_timeout_s: float = 10.0
     body_timeout_s: float = 10.0
-    max_connections: int = 256
+    max_connections: int = 1024
     max_header_bytes: int = 8192
     store_threads: int = 8
     shutdown_s: int = 5
