@@ -107,8 +107,6 @@ class RIME:
         base = config if config is not None else RIMEConfig.preset("cpu")
         self.config = cfg = resolve(base, self.pbrl.task, self.pbrl.protocol, self.pbrl.feedback_left)
         self.run_path = Path(run_dir) if run_dir is not None else None
-        if cfg.run.threads is not None:
-            torch.set_num_threads(cfg.run.threads)
 
         streams = np.random.SeedSequence(self.seed).spawn(6)
         ints = [int(s.generate_state(1)[0]) for s in streams]
@@ -122,6 +120,11 @@ class RIME:
         self.seed_steps = cfg.pretrain.seed_steps
         self.pretrain_end = cfg.pretrain.seed_steps + cfg.pretrain.unsupervised_steps
         self.device = get_device(cfg.run.device)
+        # One thread unless run.threads says otherwise: torch's default (a thread per core) spins OpenMP
+        # threads on cores that other runs share, and a run then slows from ~50 to ~1 step/s.
+        threads = cfg.run.threads if cfg.run.threads is not None else 1 if self.device.type == "cpu" else None
+        if threads is not None:
+            torch.set_num_threads(threads)
         self.model = make_sac(
             self.env.observation_space, self.env.action_space, net_arch=cfg.sac.net_arch,
             learning_rate=cfg.sac.learning_rate, batch_size=cfg.sac.batch_size,

@@ -345,7 +345,7 @@ class RunConfig(_Section):
         progress_bar: Show a progress bar.
         tensorboard: Also write TensorBoard event files.
         device: Torch device of SAC and the reward model (cpu, cuda, or auto: cuda when there is one).
-        threads: Torch CPU threads; None: torch's default.
+        threads: Torch CPU threads; None: one on the cpu device (runs share cores), torch's default on cuda.
     """
 
     section: ClassVar[str] = "run"
