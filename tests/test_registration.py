@@ -20,17 +20,16 @@ def _python(code: str) -> str:
     return result.stdout
 
 
-def test_import_is_fast_and_loads_no_simulator():
+def test_import_loads_no_simulator():
+    """What ``import pbrl_envs`` loads; how long it takes is measured by benchmarks/import_time.py."""
     out = _python(
-        "import time, sys; t = time.perf_counter(); import pbrl_envs; dt = time.perf_counter() - t\n"
+        "import sys; import pbrl_envs\n"
         "heavy = [m for m in sys.modules if m.split('.')[0] in "
-        "('mujoco', 'dm_control', 'metaworld', 'shimmy', 'gymnasium_robotics', 'torch', 'PIL', 'sqlite3')"
-        " or m.startswith('pbrl_envs.human')]\n"
-        "print(dt, heavy)"
+        "('mujoco', 'dm_control', 'metaworld', 'shimmy', 'gymnasium_robotics', 'torch', 'PIL', 'sqlite3',"
+        " 'starlette', 'uvicorn') or m.startswith('pbrl_envs.human')]\n"
+        "print(heavy)"
     )
-    seconds, heavy = out.split(" ", 1)
-    assert float(seconds) < 1.0
-    assert heavy.strip() == "[]"
+    assert out.strip() == "[]"
 
 
 def test_module_prefixed_id_imports_the_package_itself():

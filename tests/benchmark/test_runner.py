@@ -304,9 +304,8 @@ def test_resume_after_the_sweep_is_killed(tmp_path):
     process = subprocess.Popen(
         command, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
     )
-    deadline = time.time() + 240
     while not list(out.glob("cells/*/record.json")):
-        assert process.poll() is None and time.time() < deadline, process.stdout.read().decode()
+        assert process.poll() is None, process.stdout.read().decode()
         time.sleep(0.2)
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()

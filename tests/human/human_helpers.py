@@ -33,6 +33,19 @@ def human_env(label_dir, steps: int = 300, **human):
     return env
 
 
+class Clock:
+    """A clock the test moves by hand, so that leases run out exactly when the test says."""
+
+    def __init__(self) -> None:
+        self.now = 1_000_000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+
+
 class Labeller(threading.Thread):
     """Answers every pair it is shown with ``answer(start0, start1)`` until ``count`` answers are given."""
 

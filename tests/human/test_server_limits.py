@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
+from human_helpers import Clock
 from test_server import add_session, fetch, post_label
 
 from pbrl_envs.human.cli import main
@@ -218,16 +219,6 @@ def test_serve_on_a_port_in_use_an_unresolvable_host_or_a_port_out_of_range_is_o
 
 
 # ---------------------------------------------------------------------------------- the lease
-class Clock:
-    """A clock the test moves by hand."""
-
-    def __init__(self) -> None:
-        self.now = 1_000_000.0
-
-    def __call__(self) -> float:
-        return self.now
-
-
 def test_an_answer_to_a_pair_leased_to_another_labeller_is_refused_with_409(tmp_path):
     clock = Clock()
     store = LabelStore(tmp_path / "labels", lease_s=300, clock=clock)

@@ -8,12 +8,11 @@ import re
 import sqlite3
 import subprocess
 import sys
-import time
 import urllib.request
 
 import numpy as np
 import pytest
-from human_helpers import SEGMENT, Labeller, human_env
+from human_helpers import SEGMENT, Clock, Labeller, human_env
 
 from pbrl_envs.human import LabelStore, load_dataset, write_dataset
 from pbrl_envs.human.cli import main
@@ -41,7 +40,8 @@ def test_the_first_answer_stands_and_every_answer_survives_a_restart(tmp_path):
 
 
 def test_a_pair_shown_to_one_labeller_is_kept_from_the_others_until_its_lease_runs_out(tmp_path):
-    store = LabelStore(tmp_path, lease_s=2.0)
+    clock = Clock()
+    store = LabelStore(tmp_path, lease_s=2.0, clock=clock)
     store.open_run("a", "env")
     first, second = _pair(0, 10), _pair(20, 30)
     store.add_pairs("a", 1, [first, second])
@@ -52,7 +52,7 @@ def test_a_pair_shown_to_one_labeller_is_kept_from_the_others_until_its_lease_ru
     assert store.next_pair("carol") is None  # both pairs are held
     assert store.record_label(bob.pair_id, "left", "bob")
     assert store.next_pair("bob") is None  # alice still holds the other one
-    time.sleep(2.1)
+    clock.sleep(2.1)
     assert store.next_pair("bob").pair_id == alice.pair_id  # alice left: her lease ran out
     assert store.record_label(alice.pair_id, "right", "bob")
     assert not store.record_label(alice.pair_id, "left", "alice")  # a late answer: the first one stands
@@ -60,12 +60,13 @@ def test_a_pair_shown_to_one_labeller_is_kept_from_the_others_until_its_lease_ru
 
 
 def test_a_lease_is_renewed_each_time_its_pair_is_shown_again(tmp_path):
-    store = LabelStore(tmp_path, lease_s=1.0)
+    clock = Clock()
+    store = LabelStore(tmp_path, lease_s=1.0, clock=clock)
     store.open_run("a", "env")
     store.add_pairs("a", 1, [_pair(0, 10)])
     held = store.next_pair("alice").pair_id
     for _ in range(4):  # 1.6 s in all, past the first lease's end
-        time.sleep(0.4)
+        clock.sleep(0.4)
         assert store.next_pair("alice").pair_id == held
         assert store.next_pair("bob") is None
 

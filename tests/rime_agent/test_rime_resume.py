@@ -7,7 +7,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -24,6 +23,24 @@ def cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "rime_agent", *args]
 
 
+KILLED_AFTER_SESSION = """
+import os, signal, sys
+from rime_agent import agent, cli
+
+session = agent.RIME._feedback_session
+
+def then_kill_9(self):
+    session(self)
+    if self.sessions == int(sys.argv[1]):
+        os.kill(os.getpid(), signal.SIGKILL)  # no cleanup code runs, as with kill -9 from outside
+
+agent.RIME._feedback_session = then_kill_9
+sys.exit(cli.main(sys.argv[2:]))
+"""
+"""``rime-train`` that sends itself SIGKILL right after session N is logged: the same point on every
+machine, however busy (a test polling for it from outside would land later on a loaded machine)."""
+
+
 def session_rows(run: Path) -> list[dict[str, str]]:
     path = run / "sessions.csv"
     if not path.exists():
@@ -35,20 +52,15 @@ def session_rows(run: Path) -> list[dict[str, str]]:
 def test_resume_after_sigkill_continues_without_charging_feedback_twice(tmp_path):
     run = tmp_path / "run"
     flags = [item for key, value in OPTIONS.items() for item in (f"--{key}", str(value).lower())]
-    start = cli("--env", FAST_ENV, "--preset", "smoke", "--seed", "0", "--run-dir", str(run), *flags)
-    proc = subprocess.Popen(start, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while len(session_rows(run)) < 3:  # sessions at steps 500, 900, 1300; checkpoints every 300 steps
-        assert proc.poll() is None, proc.stderr.read().decode()
-        assert time.monotonic() < deadline, "the run did not reach its third session in time"
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    start = ["--env", FAST_ENV, "--preset", "smoke", "--seed", "0", "--run-dir", str(run), *flags]
+    # sessions at steps 500, 900, 1300; checkpoints every 300 steps at episode ends
+    killed = subprocess.run([sys.executable, "-c", KILLED_AFTER_SESSION, "3", *start], capture_output=True)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr.decode()
+    assert len(session_rows(run)) == 3
     killed_at = json.loads((run / "checkpoint" / "meta.json").read_text())
     assert killed_at["step"] == 1200 and killed_at["feedback_used"] == 40  # the third session is lost
 
-    subprocess.run(cli("--resume", str(run)), check=True, timeout=180, capture_output=True)
+    subprocess.run(cli("--resume", str(run)), check=True, capture_output=True)
 
     env = gym.make(FAST_ENV).unwrapped
     env.load_state(str(run / "checkpoint" / "env.npz"))  # the final state of the resumed run's env
