@@ -8,7 +8,7 @@ seed phase plus the remaining steps at that rate. ``threads`` is the ``run.threa
 ``torch.get_num_threads()``), ``1`` is the default now. "busy" runs ``python -c 'while True: pass'``
 beside the run on the same cores. Run:
 
-    .venv/bin/python benchmarks/demo_contention.py --budget-s 60 --out benchmarks/results/demo_contention.json
+    .venv/bin/python benchmarks/demo_contention.py --budget-s 90 --out benchmarks/results/demo_contention.json
 
 The whole demo each time, instead (about 5-10 min a configuration alone, far longer contended):
 
@@ -75,7 +75,7 @@ def run(threads: str, busy: bool, budget_s: float) -> dict:
     result = json.loads(out.strip().splitlines()[-1])
     samples = result["samples"]
     seed_steps, total = result["seed_steps"], result["total_steps"]
-    past_seed = [(t, s) for t, s in samples if s > seed_steps + 100]
+    past_seed = [(t, s) for t, s in samples if s > seed_steps]
     if len(past_seed) >= 2:
         (t0, s0), (t1, s1) = past_seed[0], past_seed[-1]
         rate = (s1 - s0) / (t1 - t0)
@@ -93,7 +93,7 @@ def run(threads: str, busy: bool, budget_s: float) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--budget-s", type=float, default=60.0, help="seconds of training per configuration")
+    parser.add_argument("--budget-s", type=float, default=90.0, help="seconds of training per configuration")
     parser.add_argument("--out", type=Path, help="write the results here as JSON")
     args = parser.parse_args()
     load_before = os.getloadavg()

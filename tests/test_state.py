@@ -135,6 +135,14 @@ def _assert_states_equal(a, b):
             np.testing.assert_array_equal(value, b[key], err_msg=key)
 
 
+def _assert_refused_and_unchanged(env, load, match: str) -> None:
+    """``load()`` raises a ``ValueError`` matching ``match``, and ``env.state_dict()`` is as it was."""
+    before = env.state_dict()
+    with pytest.raises(ValueError, match=match):
+        load()
+    _assert_states_equal(env.state_dict(), before)
+
+
 def _edited(state, path: str, value):
     """A deep copy of ``state`` with the field at ``path`` (``a/b``) set to ``value`` (or removed: None)."""
     copy = {k: dict(v) if isinstance(v, dict) else v for k, v in state.items()}
@@ -199,10 +207,8 @@ BAD_FIELDS = [
 )
 def test_a_refused_state_names_its_field_and_leaves_the_env_exactly_as_it_was(path, value, message):
     env = _stepped_env()
-    before = env.state_dict()
-    with pytest.raises(ValueError, match=re.escape(message)):
-        env.load_state_dict(_edited(_other_run_state(), path, value))
-    _assert_states_equal(env.state_dict(), before)
+    state = _edited(_other_run_state(), path, value)
+    _assert_refused_and_unchanged(env, lambda: env.load_state_dict(state), re.escape(message))
     # and the run goes on as if nothing happened: same RNG draw, same budget
     assert env.feedback_left == 1000 - 30
     reference = _stepped_env()
@@ -224,12 +230,8 @@ def test_a_state_file_with_a_bad_field_is_refused_naming_the_file_and_the_field(
     path = tmp_path / "teacher.npz"
     StateFile.write(path, _edited(_other_run_state(), "feedback_used", -1000))
     env = _stepped_env()
-    before = env.state_dict()
-    with pytest.raises(
-        ValueError, match=rf"^{re.escape(str(path))}: saved state field 'feedback_used' is -1000"
-    ):
-        env.load_state(str(path))
-    _assert_states_equal(env.state_dict(), before)
+    message = rf"^{re.escape(str(path))}: saved state field 'feedback_used' is -1000"
+    _assert_refused_and_unchanged(env, lambda: env.load_state(str(path)), message)
 
 
 def _truncated(path):
@@ -259,12 +261,8 @@ def test_a_file_that_is_not_a_state_file_raises_a_value_error_naming_it(tmp_path
     env = _stepped_env()
     env.save_state(str(path))
     damage(path)
-    before = env.state_dict()
-    with pytest.raises(
-        ValueError, match=rf"^{re.escape(str(path))} is not a pbrl_envs state file \(.*{re.escape(reason)}"
-    ):
-        env.load_state(str(path))
-    _assert_states_equal(env.state_dict(), before)
+    message = rf"^{re.escape(str(path))} is not a pbrl_envs state file \(.*{re.escape(reason)}"
+    _assert_refused_and_unchanged(env, lambda: env.load_state(str(path)), message)
 
 
 def test_a_missing_state_file_is_file_not_found(tmp_path):

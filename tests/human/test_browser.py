@@ -233,11 +233,18 @@ def test_a_pair_another_labeller_holds_is_not_shown_and_the_page_says_why(browse
     page.close()
 
 
+def page_with_label_route(browser: Any, server: LabelServer, token: str, route: Any) -> Any:
+    """Alice's labelling page, with every ``POST /api/label`` of it going through ``route`` first."""
+    page = browser.new_page()
+    page.set_default_timeout(TIMEOUT_S * 1000)
+    page.route("**/api/label", route)
+    page.goto(f"{server.url}/?token={token}")
+    return page
+
+
 def test_an_answer_whose_request_failed_is_sent_again_until_it_is_stored(browser, served):
     store, server = served
     token, pair_ids = alice_and_bob_on_one_run(store, 2)
-    page = browser.new_page()
-    page.set_default_timeout(TIMEOUT_S * 1000)
     posts: list[str] = []
 
     def flaky_network(route: Any) -> None:
@@ -249,8 +256,7 @@ def test_an_answer_whose_request_failed_is_sent_again_until_it_is_stored(browser
         else:
             route.continue_()
 
-    page.route("**/api/label", flaky_network)
-    page.goto(f"{server.url}/?token={token}")
+    page = page_with_label_route(browser, server, token, flaky_network)
     first = shown_pair(page, None)
     page.click("#btn-left")
     page.wait_for_function("() => document.getElementById('status').textContent.includes('sending it again')")
@@ -267,8 +273,6 @@ def test_an_answer_whose_request_failed_is_sent_again_until_it_is_stored(browser
 def test_an_answer_whose_reply_was_lost_is_sent_again_and_not_counted_twice(browser, served):
     store, server = served
     token, pair_ids = alice_and_bob_on_one_run(store, 2)
-    page = browser.new_page()
-    page.set_default_timeout(TIMEOUT_S * 1000)
     posts: list[str] = []
 
     def lost_reply(route: Any) -> None:
@@ -279,8 +283,7 @@ def test_an_answer_whose_reply_was_lost_is_sent_again_and_not_counted_twice(brow
         else:
             route.continue_()
 
-    page.route("**/api/label", lost_reply)
-    page.goto(f"{server.url}/?token={token}")
+    page = page_with_label_route(browser, server, token, lost_reply)
     first = shown_pair(page, None)
     page.click("#btn-right")
     shown_pair(page, first)

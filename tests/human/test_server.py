@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pbrl_envs.human.server import MAX_BODY_BYTES, LabelServer, make_server
+from pbrl_envs.human.server import MAX_BODY_BYTES, LabelServer, ServerLimits, make_server
 from pbrl_envs.human.store import LabelStore, NewPair, new_pair_id
 
 
@@ -57,9 +57,9 @@ def add_session(store: LabelStore, run: str, session: int, count: int, first_sta
 
 
 @contextmanager
-def running(store: LabelStore) -> Iterator[LabelServer]:
+def running(store: LabelStore, limits: ServerLimits | None = None) -> Iterator[LabelServer]:
     """A server over ``store`` on an ephemeral port, serving from a background thread."""
-    server = make_server(store, port=0)
+    server = make_server(store, port=0, limits=limits)
     thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
     thread.start()
     try:

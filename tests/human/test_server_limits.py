@@ -8,12 +8,11 @@ import os
 import socket
 import stat
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 
 import pytest
 from human_helpers import Clock
-from test_server import add_session, fetch, post_label
+from test_server import add_session, fetch, post_label, running
 
 from pbrl_envs.human.cli import main
 from pbrl_envs.human.server import SECURITY_HEADERS, LabelServer, ServerLimits, make_server
@@ -23,17 +22,9 @@ HANG_GUARD_S = 60.0
 """Only against a hang: every wait below ends long before it when the server works."""
 
 
-@contextmanager
-def serving(store: LabelStore, **limits) -> Iterator[LabelServer]:
-    server = make_server(store, port=0, limits=ServerLimits(**limits))
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    try:
-        yield server
-    finally:
-        server.shutdown()
-        server.server_close()
-        thread.join(timeout=HANG_GUARD_S)
+def serving(store: LabelStore, **limits) -> AbstractContextManager[LabelServer]:
+    """A server with these :class:`ServerLimits`, serving from a background thread."""
+    return running(store, ServerLimits(**limits))
 
 
 def connect(server: LabelServer) -> socket.socket:
@@ -272,3 +263,18 @@ def test_the_label_directory_and_database_are_private_whatever_the_umask(tmp_pat
     for suffix in ("-wal", "-shm"):
         assert mode(store.database.with_name(store.database.name + suffix)) == 0o600
     db.close()
+
+
+def test_an_unexpected_error_is_a_bare_500_with_the_security_headers(store, monkeypatch, capsys):
+    token = store.add_labeller("alice")
+
+    def broken(labeller):
+        raise RuntimeError("the disk is on fire")
+
+    monkeypatch.setattr(store, "next_pair", broken)
+    with serving(store) as server:
+        reply = fetch(server, "/api/next", token)
+        assert (reply.status, reply.json()) == (500, {"error": "internal error"})
+        assert reply.headers["X-Content-Type-Options"] == "nosniff"
+        assert fetch(server, "/", token).status == 200  # and it goes on serving
+    assert "the disk is on fire" not in reply.body.decode()
