@@ -219,17 +219,23 @@ def cell_state(out: Path, cell: Cell) -> str:
 
 
 def read_records(out: str | Path) -> tuple[list[dict[str, Any]], dict[Path, str]]:
-    """The good records of a sweep folder in folder-name order, and what is wrong with each other one."""
-    records, invalid = [], {}
+    """The good records of a sweep folder in folder-name order, and what is wrong with each other one.
+
+    A record found in two folders (a copy) counts once, from its own cell's folder.
+    """
+    found, invalid = {}, {}
     for path in sorted(Path(out).glob("cells/*/record.json")):
         record, problem = read_record(path)
-        if record is not None and Cell(**record["cell"]).key != path.parent.name:
-            record, problem = None, f"it is the record of another cell ({Cell(**record['cell']).key})"
         if record is None:
             invalid[path] = str(problem)
         else:
-            records.append(record)
-    return records, invalid
+            found[path] = record
+    keys = {path: Cell(**record["cell"]).key for path, record in found.items()}
+    for path, key in keys.items():
+        if list(keys.values()).count(key) > 1 and path.parent.name != key:
+            invalid[path] = f"it is a copy of the record of another cell ({key})"
+            del found[path]
+    return list(found.values()), dict(sorted(invalid.items()))
 
 
 def load_records(out: str | Path) -> list[dict[str, Any]]:
