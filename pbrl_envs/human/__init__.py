@@ -3,7 +3,8 @@
 - :mod:`pbrl_envs.human.teacher`: the ``human`` teacher behind ``query()`` (``PbRL/{Task}-human-v0``).
 - :mod:`pbrl_envs.human.render`: clips drawn from recorded physics states (nothing re-simulated).
 - :mod:`pbrl_envs.human.store`: the labelling directory (SQLite and clips), shared by runs and the server.
-- :mod:`pbrl_envs.human.server`: ``pbrl-label serve``, the page people label on.
+- :mod:`pbrl_envs.human.app`: the page people label on and its JSON API (a Starlette app).
+- :mod:`pbrl_envs.human.server`: ``pbrl-label serve``: the app served by uvicorn, with its limits.
 - :mod:`pbrl_envs.human.export`: the collected preferences as a ``.npz`` dataset.
 
 Importing this package imports no simulator, renderer or server.
