@@ -52,7 +52,7 @@ from rime_agent.presets import resolve
 from rime_agent.progress import bar_wanted, evaluation_line, session_line
 from rime_agent.queries import choose, draw_pairs, segment_starts
 from rime_agent.reward_training import build_reward_learner
-from rime_agent.run_dir import RunDir
+from rime_agent.run_dir import RunDir, latest_checkpoint, set_aside_outputs
 from rime_agent.sac import act, make_sac, reset_critic
 from rime_agent.timing import Timers, time_parts
 
@@ -109,8 +109,6 @@ class RIME:
         base = config if config is not None else RIMEConfig.preset("cpu")
         self.config = cfg = resolve(base, self.pbrl.task, self.pbrl.protocol, self.pbrl.feedback_left)
         self.run_path = Path(run_dir) if run_dir is not None else None
-        if cfg.run.threads is not None:
-            torch.set_num_threads(cfg.run.threads)
 
         streams = np.random.SeedSequence(self.seed).spawn(6)
         ints = [int(s.generate_state(1)[0]) for s in streams]
@@ -124,6 +122,11 @@ class RIME:
         self.seed_steps = cfg.pretrain.seed_steps
         self.pretrain_end = cfg.pretrain.seed_steps + cfg.pretrain.unsupervised_steps
         self.device = get_device(cfg.run.device)
+        # One thread unless run.threads says otherwise: torch's default (a thread per core) spins OpenMP
+        # threads on cores that other runs share, and a run then slows from ~50 to ~1 step/s.
+        threads = cfg.run.threads if cfg.run.threads is not None else 1 if self.device.type == "cpu" else None
+        if threads is not None:
+            torch.set_num_threads(threads)
         self.model = make_sac(
             self.env.observation_space, self.env.action_space, net_arch=cfg.sac.net_arch,
             learning_rate=cfg.sac.learning_rate, batch_size=cfg.sac.batch_size,
@@ -205,13 +208,32 @@ class RIME:
         return load_model_file(cls, Path(path), env)
 
     @classmethod
-    def resume(cls, run_dir: str | Path) -> RIME:
-        """The agent of a (killed) run, restored from its last checkpoint; call :meth:`learn` to continue."""
+    def resume(cls, run_dir: str | Path, restart: bool = False) -> RIME:
+        """The agent of a (killed) run, restored from its last checkpoint; call :meth:`learn` to continue.
+
+        Args:
+            run_dir: The run's directory.
+            restart: Train the run again from step 0 with its saved config instead: what it wrote before
+                (logs, TensorBoard, checkpoints) is moved to ``run_dir/restart-N/``.
+
+        Raises:
+            ValueError: ``run_dir`` has no complete checkpoint (unless ``restart``), or a file of the
+                checkpoint is missing or damaged (the message names it).
+        """
         run_dir = Path(run_dir)
+        folder = latest_checkpoint(run_dir)
+        if restart:
+            set_aside_outputs(run_dir)
+            folder = None
+        elif folder is None:
+            raise ValueError(
+                f"{run_dir} has no complete checkpoint to resume from (it was stopped before its first); "
+                "restart it from step 0 with --restart (RIME.resume(..., restart=True)), which keeps its old "
+                "logs in restart-N/"
+            )
         meta = RunDir(run_dir, tensorboard=False).read_json("config.json")
         config = RIMEConfig.from_dict(meta["config"])
         agent = cls(meta["env_id"], config, seed=meta["seed"], run_dir=run_dir, env_kwargs=meta["env_kwargs"])
-        folder = RunDir(run_dir, tensorboard=False).checkpoint()
         if folder is not None:
             load_checkpoint(agent, folder)
         return agent

@@ -4,8 +4,8 @@ The output folder holds ``sweep.json`` (the plan, the grid, and the folder relat
 found in, which the cells load them from) and ``cells/{key}/`` per cell, with
 ``record.json`` once the cell finished (written atomically by the cell itself, so a killed sweep loses no
 finished cell) or ``error.json`` if it crashed. Running the same sweep again skips finished cells, skips
-failed ones unless ``retry_failed``, and runs the rest; the grid may grow between runs, the plan may not
-change.
+failed ones unless ``retry_failed``, and runs the rest, including cells whose ``record.json`` is not a good
+record (it is kept as ``record.json.invalid``); the grid may grow between runs, the plan may not change.
 
 Example:
     >>> import tempfile
@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -33,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell_safely, write_json
+from pbrl_envs.benchmark.records import read_record
 from pbrl_envs.extras import require
 
 BACKENDS = ("local", "ray")
@@ -168,6 +170,9 @@ class Sweep:
                         _cell_dir(out, cell).joinpath("error.json").read_text()
                     )["error"]
             else:
+                if state == "invalid":  # run it again, keeping the bad file beside for a look
+                    record = _cell_dir(out, cell) / "record.json"
+                    record.replace(record.with_name("record.json.invalid"))
                 todo.append(cell)
         if not todo:
             return summary
@@ -228,16 +233,41 @@ def recorded_cells(out: str | Path) -> list[Cell]:
 
 
 def cell_state(out: Path, cell: Cell) -> str:
-    """``finished``, ``failed`` or ``pending``, from the files in the cell's folder."""
+    """``finished``, ``invalid``, ``failed`` or ``pending``, from the files in the cell's folder.
+
+    ``invalid``: a ``record.json`` that is not a good record of this cell (empty, cut, edited:
+    :func:`pbrl_envs.benchmark.records.record_problem`); such a cell is run again.
+    """
     folder = _cell_dir(out, cell)
     if (folder / "record.json").exists():
-        return "finished"
+        problem = read_record(folder / "record.json", dataclasses.asdict(cell))[1]
+        return "finished" if problem is None else "invalid"
     return "failed" if (folder / "error.json").exists() else "pending"
 
 
+def read_records(out: str | Path) -> tuple[list[dict[str, Any]], dict[Path, str]]:
+    """The good records of a sweep folder in folder-name order, and what is wrong with each other one.
+
+    A record found in two folders (a copy) counts once, from its own cell's folder.
+    """
+    found, invalid = {}, {}
+    for path in sorted(Path(out).glob("cells/*/record.json")):
+        record, problem = read_record(path)
+        if record is None:
+            invalid[path] = str(problem)
+        else:
+            found[path] = record
+    keys = {path: Cell(**record["cell"]).key for path, record in found.items()}
+    for path, key in keys.items():
+        if list(keys.values()).count(key) > 1 and path.parent.name != key:
+            invalid[path] = f"it is a copy of the record of another cell ({key})"
+            del found[path]
+    return list(found.values()), dict(sorted(invalid.items()))
+
+
 def load_records(out: str | Path) -> list[dict[str, Any]]:
-    """Every finished cell's record in a sweep folder, in folder-name order."""
-    return [json.loads(p.read_text()) for p in sorted(Path(out).glob("cells/*/record.json"))]
+    """Every finished cell's good record in a sweep folder, in folder-name order (:func:`read_records`)."""
+    return read_records(out)[0]
 
 
 def _cell_dir(out: Path, cell: Cell) -> Path:
