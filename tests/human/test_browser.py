@@ -303,7 +303,7 @@ def page_with_label_route(browser: Any, server: LabelServer, token: str, route: 
 
 def test_an_answer_whose_request_failed_is_sent_again_until_it_is_stored(browser, served):
     store, server = served
-    token, pair_ids = alice_and_bob_on_one_run(store, 2)
+    token, pair_ids = alice_and_bob_on_one_run(store, 2, ".webm")
     posts: list[str] = []
 
     def flaky_network(route: Any) -> None:
@@ -331,7 +331,7 @@ def test_an_answer_whose_request_failed_is_sent_again_until_it_is_stored(browser
 
 def test_an_answer_whose_reply_was_lost_is_sent_again_and_not_counted_twice(browser, served):
     store, server = served
-    token, pair_ids = alice_and_bob_on_one_run(store, 2)
+    token, pair_ids = alice_and_bob_on_one_run(store, 2, ".webm")
     posts: list[str] = []
 
     def lost_reply(route: Any) -> None:
