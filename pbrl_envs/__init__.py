@@ -19,6 +19,8 @@ from pbrl_envs import teachers
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, PbRLAlgorithm
 from pbrl_envs.env import PbRLEnv
 from pbrl_envs.evaluation import METRICS, Evaluator, is_success_metric
+from pbrl_envs.extras import MissingExtra
+from pbrl_envs.extras import require as require_extra
 from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import Segment
 from pbrl_envs.protocol import Protocol, protocol_for
@@ -30,6 +32,7 @@ from pbrl_envs.vector import call_each, query_each
 __version__ = "0.1.0"
 
 __all__ = [
+    "__version__",
     "AlgorithmConfig",
     "ENV_VERSION",
     "METRICS",
@@ -40,6 +43,7 @@ __all__ = [
     "FeedbackBudgetExceeded",
     "FeedbackLog",
     "Labels",
+    "MissingExtra",
     "PbRLAlgorithm",
     "PbRLEnv",
     "Protocol",
@@ -53,6 +57,7 @@ __all__ = [
     "make_teacher",
     "protocol_for",
     "query_each",
+    "require_extra",
     "tasks",
     "teachers",
 ]

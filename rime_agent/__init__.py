@@ -14,9 +14,10 @@ Example:
 
 from __future__ import annotations
 
-from pbrl_envs.extras import require
+from pbrl_envs import require_extra
 
-require("agent", None, "rime_agent")  # before torch and SB3 are imported, so a missing one is named clearly
+# Before torch and SB3 are imported, so that a missing one is named clearly.
+require_extra("agent", None, "rime_agent")
 
 from rime_agent.agent import RIME  # noqa: E402
 from rime_agent.config import (  # noqa: E402
