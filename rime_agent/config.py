@@ -287,7 +287,8 @@ class SURFConfig(_Section):
         unlabelled_ratio: Unlabelled pairs drawn per label asked; None: 100 DMControl, 10 Meta-World.
         budget_epochs: The official fixed schedule: each session trains exactly
             ceil(budget_epochs * labels / reward.batch_size) minibatches, with no early stop (the
-            official ``reward_update``); None: 1000 DMControl, 20 Meta-World; 0: the shared stopping rule.
+            official ``reward_update``); None: 1000 DMControl, 20 Meta-World (the cpu preset: 50, since
+            1000 costs about 13 h of reward training a Walker run on one core); 0: the shared stopping rule.
         mu: Unlabelled pairs per labelled pair in a minibatch.
         loss_weight: Lambda, the weight of the pseudo-label loss.
         margin: Steps stored before and after each queried segment (50 + 2 x 5 = 60 steps before cropping).

@@ -96,6 +96,7 @@ PRESETS: Mapping[str, Mapping[str, Any]] = {
         "sac.batch_size": 256,
         "run.total_steps": 120_000,
         "feedback.spread_budget": True,
+        "surf.budget_epochs": 50,
     },
     "demo": {
         "sac.net_arch": (256, 256),
@@ -107,6 +108,7 @@ PRESETS: Mapping[str, Mapping[str, Any]] = {
         "feedback.spread_budget": True,
         "reward.min_epochs": 3,
         "reward.max_epochs": 10,
+        "surf.budget_epochs": 10,
         "run.eval_every": 5000,
         "run.eval_episodes": 5,
         "run.checkpoint_every": 5000,

@@ -372,7 +372,7 @@ def test_the_papers_per_task_hyperparameters_are_resolved():
         0.99, 1e-5, 5000, 10,
     )  # fmt: skip
     assert walker.surf.unlabelled_ratio == 100 and (walker.surf.mu, walker.surf.loss_weight) == (4, 1.0)
-    assert (walker.surf.budget_epochs, hammer.surf.budget_epochs) == (1000, 20)  # run_parallel.sh
+    assert (walker.surf.budget_epochs, hammer.surf.budget_epochs) == (50, 50)  # cpu preset; paper: 1000, 20
     combined = RIMEConfig.preset("cpu", "rune+rime")
     assert combined.rune.enabled and combined.warm_start.enabled and combined.denoise.upper_bound
 

@@ -59,7 +59,8 @@ def test_reward_training_follows_the_official_scripts(preset):
         assert cfg.reward.warmup_epochs == warmup, env_id
         assert cfg.denoise.semantics == "official" and cfg.denoise.rho_ema == 0.9
         surf = resolve(RIMEConfig.preset(preset, "surf"), env.task, env.protocol, env.feedback_left)
-        assert surf.surf.budget_epochs == (1000 if env.task.source == "dm_control" else 20)
+        official = 1000 if env.task.source == "dm_control" else 20
+        assert surf.surf.budget_epochs == (official if preset == "paper" else 50)  # cpu: a measured cut
         assert surf.reward.warmup_epochs == warmup  # every variant that trains a reward model warms up
 
 
