@@ -257,7 +257,7 @@ def test_build_reward_learner_hands_the_config_to_the_trainer_and_discriminator(
     from rime_agent.reward_training import build_reward_learner
 
     env = gym.make("PbRL/Walker-walk-mistake0.3-v0").unwrapped
-    for algo, budget in (("rime", 0), ("surf", 1000)):
+    for algo, budget in (("rime", 0), ("surf", 50)):  # the cpu preset cuts SURF's official 1000
         config = RIMEConfig.preset("cpu", algo).override({"denoise.first_session_flips": False})
         config = resolve(config, env.task, env.protocol, env.feedback_left)
         _, t = build_reward_learner(config, 3, 1, torch.Generator().manual_seed(0))
