@@ -29,6 +29,12 @@ Semantics = Literal["official", "paper"]
 """The discriminator's semantics (:mod:`rime_agent.denoise`)."""
 OFFICIAL_RHO_EMA = 0.9
 """The official KL statistics' EMA (``RunningMeanStd(mode='fixed', lr=0.1)``): the old value's weight."""
+
+
+def default_rho_ema(semantics: Semantics) -> float:
+    """``denoise.rho_ema`` when left ``None``: 0.9 official, 0 paper (the last epoch's maximum)."""
+    return OFFICIAL_RHO_EMA if semantics == "official" else 0.0
+
 TAU_UPPER = 3.0 * math.log(10.0)
 """The paper's upper bound on the KL divergence, above which a label is flipped."""
 

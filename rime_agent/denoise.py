@@ -54,7 +54,7 @@ from typing import Any, get_args
 import torch
 
 from rime_agent import losses
-from rime_agent.config import OFFICIAL_RHO_EMA, Semantics
+from rime_agent.config import OFFICIAL_RHO_EMA, Semantics, default_rho_ema
 
 SEMANTICS: tuple[str, ...] = get_args(Semantics)
 
@@ -212,7 +212,7 @@ class Discriminator:
         if semantics not in SEMANTICS:
             raise ValueError(f"semantics={semantics!r} is not allowed; allowed: {', '.join(SEMANTICS)}")
         if rho_ema is None:
-            rho_ema = OFFICIAL_RHO_EMA if semantics == "official" else 0.0
+            rho_ema = default_rho_ema(semantics)
         self.alpha, self.beta_max, self.beta_min, self.beta_decay = alpha, beta_max, beta_min, beta_decay
         self.tau_upper, self.use_lower, self.use_upper = tau_upper, use_lower, use_upper
         self.rho_ema, self.semantics, self.uncertainty_cap = rho_ema, semantics, uncertainty_cap

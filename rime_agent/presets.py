@@ -26,7 +26,7 @@ from dataclasses import replace
 from typing import Any
 
 from pbrl_envs import Protocol, TaskSpec
-from rime_agent.config import OFFICIAL_RHO_EMA, RIMEConfig
+from rime_agent.config import RIMEConfig, default_rho_ema
 from rime_agent.variants import PRESETS as PRESETS  # re-exported: the presets' overrides are data there
 
 _SAC_LEARNING_RATE = {"Walker-walk": 5e-4, "Cheetah-run": 5e-4, "Quadruped-walk": 1e-4}
@@ -157,7 +157,7 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
         "run.eval_every": protocol.eval_every,
         "run.eval_episodes": protocol.eval_episodes,
         "warm_start.reset_critic": not config.warm_start.enabled,
-        "denoise.rho_ema": OFFICIAL_RHO_EMA if config.denoise.semantics == "official" else 0.0,
+        "denoise.rho_ema": default_rho_ema(config.denoise.semantics),
     }
     for key, value in defaults.items():
         section, _, name = key.partition(".")
