@@ -225,6 +225,7 @@ class RewardTrainer:
         budget = math.ceil(self.budget_epochs * n / self.batch_size) if self.budget_epochs > 0 else None
         epochs = self.max_epochs if budget is None else budget  # a pass has at least one minibatch
         trajectory: list[EpochStats] = []
+        trained = 0  # minibatches this session
         for epoch in range(epochs):
             tau = rho = uncertainty = beta = math.nan
             used, flipped, targets = torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool), labels
@@ -241,8 +242,9 @@ class RewardTrainer:
                 else 0.0
             )
             rate = self._set_learning_rate()
-            batches = None if budget is None else budget - sum(e.batches for e in trajectory)
+            batches = None if budget is None else budget - trained
             accuracy, loss, kept, done = self._epoch(data, used.nonzero().squeeze(1), targets, drop, batches)
+            trained += done
             trajectory.append(
                 EpochStats(self.epochs, tau, rho, uncertainty, beta, rate, int((used & ~flipped).sum()),
                            int(flipped.sum()), accuracy, loss, done)
@@ -252,7 +254,7 @@ class RewardTrainer:
             stats = SessionStats(epoch + 1, accuracy, loss, kept, flipped.numpy(), tau, beta, drop)
             if budget is None and accuracy > self.stop_accuracy and epoch + 1 >= self.min_epochs:
                 break
-            if budget is not None and sum(e.batches for e in trajectory) >= budget:
+            if budget is not None and trained >= budget:
                 break
         self.sessions += 1
         return dataclasses.replace(stats, trajectory=tuple(trajectory))
