@@ -436,10 +436,7 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
             >>> observations.shape, actions.shape
             ((2, 25, 10), (2, 25, 2))
         """
-        array = _starts(starts, "starts")
-        if array.size and self._history.num_steps == 0:
-            raise ValueError("no step has been taken in this run yet: there are no segments")
-        self._history.check_starts(array, self.segment_length, "starts")
+        array = self._held_starts(starts, "starts")
         slots = self._history.slots(array, self.segment_length)
         return self._history.observations[slots], self._history.actions[slots]
 
@@ -453,11 +450,15 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _held_start(self, start: int) -> int:
         """``start`` as an int, if it begins a held segment of one episode; else ``ValueError``."""
-        starts = _starts([start], "start")
-        if self._history.num_steps == 0:
+        return int(self._held_starts([start], "start")[0])
+
+    def _held_starts(self, starts: Any, name: str) -> np.ndarray:
+        """``starts`` as int64 ``(N,)``, if each begins a held segment of one episode; else ``ValueError``."""
+        array = _starts(starts, name)
+        if array.size and self._history.num_steps == 0:
             raise ValueError("no step has been taken in this run yet: there are no segments")
-        self._history.check_starts(starts, self.segment_length, "start")
-        return int(starts[0])
+        self._history.check_starts(array, self.segment_length, name)
+        return array
 
     def segment_physics(self, start: int) -> np.ndarray:
         """float64 ``(H, state_dim)``: the physics state of each step of a segment, for rendering it.
