@@ -194,9 +194,14 @@ class RIME:
         return self.config.to_dict()
 
     def diagnostics(self) -> dict[str, Any]:
-        """The per-session rows of ``sessions.csv`` (denoising diagnostics), as numbers where they are."""
+        """What the run measured about itself (the benchmark runner records it).
+
+        ``sessions``: the rows of ``sessions.csv`` (denoising diagnostics), as numbers where they are;
+        ``seconds``: where the run's time went (:func:`rime_agent.timing.time_parts`, eval, checkpoints).
+        """
         rows = self.run.sessions.rows() if self.run is not None else []
-        return {"sessions": [{k: _number(v) for k, v in row.items()} for row in rows]}
+        sessions = [{k: _number(v) for k, v in row.items()} for row in rows]
+        return {"sessions": sessions, "seconds": _seconds(self.timers.state_dict())}
 
     def save(self, path: str | Path) -> None:
         """Save the trained agent (config, policy, critics, reward model) to one file for :meth:`load`."""
@@ -352,10 +357,10 @@ class RIME:
         self.feedback_asked += len(feedback)
         self.data.add(*(s[pick] for s in segments), feedback.labels, feedback.query_ids, feedback.starts0,
                       feedback.starts1)  # fmt: skip
-        with self.timers("reward_training"):
+        with self.timers("reward_training") as reward_seconds:
             stats = self.trainer.train_session(self.data)
         self.last_training = (stats.used, stats.flipped)
-        with self.timers("relabel"):
+        with self.timers("relabel") as relabel_seconds:
             self.buffer.relabel()
         self.sessions += 1
         probs = torch.sigmoid(self.reward_model.pair_logits(self.data.pairs)).mean(dim=0).numpy()
@@ -364,6 +369,7 @@ class RIME:
             "skipped": int(np.isnan(feedback.labels).sum()), "labels": len(self.data), "epochs": stats.epochs,
             "loss": stats.loss, "adt_drop": stats.drop, **self._spread(),
             **session_diagnostics(self.pbrl, self.data, stats, probs), **self._baseline_diagnostics(),
+            "reward_seconds": reward_seconds(), "relabel_seconds": relabel_seconds(),
         }  # fmt: skip
         if self.run is not None:
             self.run.sessions.append(row)
@@ -491,12 +497,15 @@ def _number(text: str) -> float | str | None:
         return text
 
 
+def _seconds(totals: dict[str, float]) -> dict[str, float]:
+    """Seconds per part of a run (:func:`time_parts`), then evaluation and checkpointing."""
+    return {**time_parts(totals), **{name: totals.get(name, 0.0) for name in ("eval", "checkpoint")}}
+
+
 def _summary(agent: RIME, final: float | None) -> dict[str, Any]:
-    totals = agent.timers.state_dict()
-    parts = time_parts(totals)
     return {
         "env_id": agent.env_id, "algo": agent.config.algo, "seed": agent.seed, "steps": agent.step,
         "metric": agent.pbrl.protocol.metric, "final_eval": final, "episodes": agent.episode,
         "sessions": agent.sessions, "feedback_used": agent.pbrl.feedback_used, "labels": len(agent.data),
-        "seconds": {**parts, "eval": totals.get("eval", 0.0), "checkpoint": totals.get("checkpoint", 0.0)},
+        "seconds": _seconds(agent.timers.state_dict()),
     }  # fmt: skip

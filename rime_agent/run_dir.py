@@ -38,7 +38,8 @@ SESSION_COLUMNS = (
     "session", "step", "asked", "skipped", "labels", "sampling", "epochs", "loss", "train_accuracy",
     "tau_lower", "tau_lower_first", "rho", "uncertainty", "s_kl", "kl_var", "beta", "learning_rate",
     "adt_drop", "trusted_frac", "flipped_frac", "rational_agreement", "label_noise", "trust_precision",
-    "trust_recall", "flip_accuracy", "surf_confident", "surf_unlabelled", "rune_beta",
+    "trust_recall", "flip_accuracy", "surf_confident", "surf_unlabelled", "rune_beta", "reward_seconds",
+    "relabel_seconds",
 )  # fmt: skip
 EPOCH_COLUMNS = (
     "session", "step", "epoch", "tau_lower", "rho", "uncertainty", "beta", "learning_rate", "trusted",
@@ -46,7 +47,7 @@ EPOCH_COLUMNS = (
 )  # fmt: skip
 CHECKPOINT = "checkpoint"
 OUTPUTS = (
-    "metrics.csv", "evaluations.csv", "sessions.csv", "tb", CHECKPOINT, f"{CHECKPOINT}.tmp",
+    "metrics.csv", "evaluations.csv", "sessions.csv", "epochs.csv", "tb", CHECKPOINT, f"{CHECKPOINT}.tmp",
     f"{CHECKPOINT}.old", "model.pt", "summary.json", "curve.png",
 )  # fmt: skip
 """What a run writes besides ``config.json``: what a restart sets aside."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 
@@ -18,6 +18,10 @@ class Timers:
         ...         pass
         >>> sorted(timers.totals)
         ['label', 'label@sac_update', 'sac_update']
+        >>> with timers("relabel") as seconds:
+        ...     pass
+        >>> seconds() == timers.totals["relabel"] > 0
+        True
     """
 
     def __init__(self) -> None:
@@ -25,15 +29,18 @@ class Timers:
         self._open: list[str] = []
 
     @contextmanager
-    def __call__(self, name: str) -> Iterator[None]:
-        """Time the ``with`` block under ``name`` (and ``name@outer`` inside an open section)."""
+    def __call__(self, name: str) -> Iterator[Callable[[], float]]:
+        """Time the ``with`` block under ``name`` (and ``name@outer`` inside an open section).
+
+        ``as`` gives a function that returns the block's own seconds once it has ended (0.0 before).
+        """
         outer = self._open[-1] if self._open else None
         self._open.append(name)
-        start = time.perf_counter()
+        start, elapsed = time.perf_counter(), [0.0]
         try:
-            yield
+            yield lambda: elapsed[0]
         finally:
-            seconds = time.perf_counter() - start
+            elapsed[0] = seconds = time.perf_counter() - start
             self._open.pop()
             self.totals[name] += seconds
             if outer is not None:

@@ -33,10 +33,12 @@ Two optional methods add to the result record:
 - ``config_dict()``: the agent's fully resolved configuration, JSON-ready (recorded as
   ``resolved_config``);
 - ``diagnostics()``: anything it measured about itself, JSON-ready (recorded as ``diagnostics``). The
-  report reads one key: ``"sessions"``, a list with one dict per feedback session, and from each the
+  report reads two keys: ``"sessions"``, a list with one dict per feedback session, and from each the
   numbers it finds among :data:`DIAGNOSTIC_COLUMNS` (mean over sessions and seeds; a missing or
-  non-numeric value is left out of the mean, a column no session has shows "–"). Everything else is
-  kept in the record but not reported. RIME reports every column.
+  non-numeric value is left out of the mean, a column no session has shows "–"); and ``"seconds"``, a
+  dict of wall-clock seconds per part of the run, each second counted in one part only (the report's
+  timing table shows each part's share of the cell). Everything else is kept in the record but not
+  reported. RIME reports every column and its time split.
 
 Example (a complete, if useless, algorithm; a real one asks ``env.unwrapped.query`` for labels):
     >>> import gymnasium as gym, pbrl_envs

@@ -14,6 +14,8 @@ What it holds:
 - the denoising diagnostics of the algorithms that report them (mean over sessions and seeds);
 - the last session's lower threshold ``tau_lower`` of every cell that reports one, next to the paper's
   convergence value (0.972 on Walker);
+- where a cell's wall-clock goes: minutes per cell, the runner's evaluation, and the parts an algorithm
+  reports in ``diagnostics()["seconds"]`` (rime_agent: SAC updates, reward training, env steps, queries, ...);
 - the paper's numbers next to ours for the cells it reports, with the difference in scale spelled out;
 - ``curves.png`` (a row per task, a column per teacher, laid out like the paper's figures) and
   ``final_vs_error_rate.png``.
@@ -94,6 +96,7 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     lines += _improvement_table(groups, envs, algos, rng, repetitions, unequal)
     lines += _diagnostics_table(groups, envs, algos)
     lines += _threshold_table(groups, envs, algos)
+    lines += _timing_table(groups, envs, algos)
     lines += _paper_table(groups)
     lines += _paper_average_table(groups)
     from pbrl_envs.benchmark.figures import plot_curves, plot_final_vs_error_rate
@@ -464,6 +467,56 @@ def _threshold_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str])
             "Per seed (in seed order) and their median; the paper's convergence value is from its "
             "fixed-lower-bound comparison (0.972 Walker, 0.711 Button Press).", "",
             "| env | algo | median | per seed | paper |", "|---|---|---|---|---|", *rows, ""]  # fmt: skip
+
+
+def _timing_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
+    """Minutes per cell and the share of each part of it (means over seeds), per env and algorithm."""
+    parts = list(dict.fromkeys(
+        name for runs in groups.values() for r in runs for name, v in _reported_seconds(r).items() if v > 0
+    ))  # fmt: skip
+    columns = [*parts, "other", "runner eval"] if parts else ["runner eval"]
+    rows = []
+    for env in envs:
+        for algo in algos:
+            runs = [r for r in groups.get((env, algo), []) if (r.get("seconds") or {}).get("total")]
+            if not runs:
+                continue
+            shares = []
+            for name in columns:
+                known = [v for v in (_share(r, name) for r in runs) if v is not None]
+                shares.append(f"{100 * np.mean(known):.0f}%" if known else "–")
+            minutes = np.mean([r["seconds"]["total"] for r in runs]) / 60
+            rows.append(f"| {env} | {algo} | {len(runs)} | {minutes:.1f} | " + " | ".join(shares) + " |")
+    if not rows:
+        return []
+    return ["## Where a cell's time goes", "",
+            "Wall-clock minutes per cell (mean over seeds) and the share of them each part took (mean over "
+            "seeds): the parts the algorithm reports in `diagnostics()[\"seconds\"]` (each second in one "
+            "part; parts no cell spent time in are left out), `other` what they leave out (the loop, "
+            "logging), and `runner eval`, the runner's evaluation episodes, which run inside the training "
+            "env's steps (rime_agent counts them in its `env_steps`). \"–\": the algorithm reports no parts "
+            "(or its cells are from a commit before they were recorded).", "",
+            "| env | algo | cells | minutes | " + " | ".join(columns) + " |",
+            "|---|---|---|---|" + "---|" * len(columns), *rows, ""]  # fmt: skip
+
+
+def _reported_seconds(record: Mapping[str, Any]) -> dict[str, float]:
+    """The algorithm's own seconds per part (``diagnostics()["seconds"]``), numbers only."""
+    seconds = (record.get("diagnostics") or {}).get("seconds") or {}
+    return {k: float(v) for k, v in seconds.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+
+
+def _share(record: Mapping[str, Any], name: str) -> float | None:
+    """The share of the record's wall-clock that ``name`` took (``other``: what no part accounts for)."""
+    total = record["seconds"]["total"]
+    if name == "runner eval":
+        return record["seconds"].get("eval", 0.0) / total
+    parts = _reported_seconds(record)
+    if not parts:
+        return None
+    if name == "other":
+        return max(0.0, total - sum(parts.values())) / total
+    return parts.get(name, 0.0) / total
 
 
 def _paper_table(groups: Mapping) -> list[str]:

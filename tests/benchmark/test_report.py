@@ -344,7 +344,8 @@ def test_set_accepts_the_report_s_short_name_of_a_file_algorithm():
         "--out", "o", "--set", "PrefSAC:epochs=5", "--set", "rime:reward.max_epochs=2",
     ])  # fmt: skip
     assert cli._settings(args)["overrides"] == {
-        "examples/third_party_algorithm.py:PrefSAC": {"epochs": 5}, "rime": {"reward.max_epochs": 2}
+        "examples/third_party_algorithm.py:PrefSAC": {"epochs": 5},
+        "rime": {"reward.max_epochs": 2},
     }
 
 
@@ -357,3 +358,29 @@ def test_cells_of_one_row_that_met_different_teacher_noise_are_flagged(tmp_path)
     assert ("- **Teacher noise**: on PbRL/Walker-walk-mistake0.3-v0, seed 0, the algorithms met different "
             "teacher seeds (pebble unrecorded, rime 42)") in text  # fmt: skip
     assert "seed 1, the algorithms met" not in text
+
+
+def test_where_a_cells_time_goes_shares_of_the_reported_parts_and_the_runner_s_evaluation(tmp_path):
+    parts = {"sac_updates": 300.0, "reward_training": 150.0, "env_steps": 100.0, "knn": 0.0}
+    for seed, scale in enumerate((1, 2)):  # the same shares, 10 and 20 minutes
+        record = fake_record("rime", "mistake0.3", 0.3, seed, 500.0)
+        record["seconds"] = {"total": 600.0 * scale, "eval": 60.0 * scale}
+        record["diagnostics"]["seconds"] = {k: v * scale for k, v in parts.items()}
+        other = {
+            **fake_record("pebble", "mistake0.3", 0.3, seed, 400.0),
+            "seconds": {"total": 300.0, "eval": 3.0},
+        }
+        for r in (record, other):
+            folder = tmp_path / "cells" / f"{r['cell']['algo']}__seed{seed}"
+            folder.mkdir(parents=True)
+            write_json(folder / "record.json", r)
+    text = write_report(tmp_path, repetitions=50).read_text()
+    header = row(text, "Where a cell's time goes", "| env | algo | cells | minutes |")
+    columns = "sac_updates | reward_training | env_steps | other | runner eval"
+    assert header == f"| env | algo | cells | minutes | {columns} |"
+    assert row(text, "Where", "| PbRL/Walker-walk-mistake0.3-v0 | rime |") == (
+        "| PbRL/Walker-walk-mistake0.3-v0 | rime | 2 | 15.0 | 50% | 25% | 17% | 8% | 10% |"
+    )  # knn took no time: no column; other = (600 - 550) / 600
+    assert row(text, "Where", "| PbRL/Walker-walk-mistake0.3-v0 | pebble |") == (
+        "| PbRL/Walker-walk-mistake0.3-v0 | pebble | 2 | 5.0 | – | – | – | – | 1% |"
+    )  # reports no parts

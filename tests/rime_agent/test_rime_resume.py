@@ -90,7 +90,7 @@ def test_resume_of_a_finished_run_does_nothing_more(tmp_path):
 
 
 # ------------------------------------------------------------------ refusing what cannot resume
-LOGS = ("metrics.csv", "evaluations.csv", "sessions.csv")
+LOGS = ("metrics.csv", "evaluations.csv", "sessions.csv", "epochs.csv")
 
 
 def finished_run(run: Path, **overrides) -> RIME:
@@ -147,6 +147,9 @@ def test_restart_says_so_keeps_the_old_logs_and_trains_from_step_zero(tmp_path, 
     before = json.loads((run / "restart-1" / "summary.json").read_text())
     assert summary["steps"] == 400 and summary["feedback_used"] == before["feedback_used"] == 20
     assert [r["step"] for r in csv.DictReader((run / "metrics.csv").open())] == ["100", "200", "300", "400"]
+    sessions = list(csv.DictReader((run / "sessions.csv").open()))
+    epochs = list(csv.DictReader((run / "epochs.csv").open()))  # the new run's epochs only
+    assert len(epochs) == sum(int(r["epochs"]) for r in sessions) > 0
     # a second restart keeps the first one's files too
     assert main(["--resume", str(run), "--restart"]) == 0
     assert (run / "restart-1" / "metrics.csv").read_bytes() == logs["metrics.csv"]

@@ -93,6 +93,14 @@ def test_smoke_preset_writes_the_whole_run_directory(tmp_path):
         assert row["tau_lower_first"] == mine[0]["tau_lower"] and row["tau_lower"] == mine[-1]["tau_lower"]
         assert row["rho"] == mine[-1]["rho"] and row["uncertainty"] == mine[-1]["uncertainty"]
         assert float(row["kl_var"]) > 0
+    # each session's own reward-training and relabelling seconds; together the run's totals
+    for part, column in (("reward_training", "reward_seconds"), ("relabel_sessions", "relabel_seconds")):
+        per_session = [float(r[column]) for r in sessions]
+        assert all(s > 0 for s in per_session)
+        assert sum(per_session) <= agent.diagnostics()["seconds"][part] + 1e-3 * len(per_session)
+    assert sum(float(r["reward_seconds"]) for r in sessions) == pytest.approx(
+        agent.timers.totals["reward_training"], rel=1e-3
+    )
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["seed"] == 0 and config["config"]["feedback"]["total"] == 60
     assert agent.pbrl.feedback_used == 60
