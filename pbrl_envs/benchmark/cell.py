@@ -26,6 +26,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import time
 import traceback
@@ -170,10 +171,16 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
     ``env_kwargs`` set one. The evaluation runs at step 0, every ``eval_every`` training steps and at the
     end (if the last step is not already a multiple), each time ``eval_episodes`` deterministic episodes
     on a separate env made with ``feedback_budget=0``.
+
+    The algorithm's ``work_dir`` is ``cell_dir/work``. A cell runs from the start every time, so a ``work``
+    folder left by an earlier attempt (killed, or failed and retried) is first moved to
+    ``cell_dir/earlier-attempt`` (replacing an older one): the algorithm starts from an empty folder, and
+    its logs and diagnostics are this attempt's only.
     """
     started, wall = _now(), time.perf_counter()
     cell_dir = Path(cell_dir)
     cell_dir.mkdir(parents=True, exist_ok=True)
+    set_aside_earlier_attempt(cell_dir)
     factory = load_algorithm(cell.algo, root)
     true_reward = reveals_reward(factory)
     protocol = cell_protocol(cell.env_id, plan)
@@ -243,6 +250,32 @@ def labels_used(pbrl: PbRLEnv) -> dict[str, int]:
         "budget": used + int(pbrl.feedback_left), "asked": used + refused, "charged": used,
         "skipped": int(pbrl.feedback_log().skipped.sum()), "refused": refused,
     }  # fmt: skip
+
+
+EARLIER_ATTEMPT = "earlier-attempt"
+"""Where :func:`run_cell` moves the ``work`` folder an unfinished earlier attempt of the cell left."""
+
+
+def set_aside_earlier_attempt(cell_dir: Path) -> Path | None:
+    """Move ``cell_dir/work`` (if any) to ``cell_dir/earlier-attempt``, replacing an older one; returns it.
+
+    Example:
+        >>> import tempfile
+        >>> cell = Path(tempfile.mkdtemp())
+        >>> (cell / "work").mkdir(); _ = (cell / "work" / "metrics.csv").write_text("step")
+        >>> set_aside_earlier_attempt(cell).name, (cell / "work").exists()
+        ('earlier-attempt', False)
+        >>> set_aside_earlier_attempt(cell) is None  # nothing left to move
+        True
+    """
+    work = cell_dir / "work"
+    if not work.exists():
+        return None
+    earlier = cell_dir / EARLIER_ATTEMPT
+    if earlier.exists():
+        shutil.rmtree(earlier)
+    work.replace(earlier)
+    return earlier
 
 
 def run_cell_safely(

@@ -341,6 +341,21 @@ def test_a_crash_is_recorded_and_retried_on_request(tmp_path):
     assert not list((tmp_path / "out").glob("cells/*/error.json"))
 
 
+def test_a_rerun_cell_starts_from_an_empty_work_folder_and_keeps_the_earlier_attempt_aside(tmp_path):
+    """A killed attempt's logs must not reach the record (RIME reads its diagnostics from sessions.csv)."""
+    from rime_agent.run_dir import SESSION_COLUMNS
+
+    killed = tmp_path / "work"
+    killed.mkdir()
+    stale = ",".join(SESSION_COLUMNS) + "\n" + "".join(f"{k},{100 * k}\n" for k in (1, 2, 3))
+    (killed / "sessions.csv").write_text(stale)
+    record = run_cell(Cell("rime", FAST_ENV, 0), RIME_PLAN, tmp_path)
+    assert [s["session"] for s in record["diagnostics"]["sessions"]] == [1, 2, 3, 4, 5]  # this attempt's
+    assert (tmp_path / "earlier-attempt" / "sessions.csv").read_text() == stale
+    rows = (tmp_path / "work" / "sessions.csv").read_text().splitlines()
+    assert len(rows) == 1 + 5 and rows[0] == ",".join(SESSION_COLUMNS)
+
+
 def test_resume_after_the_sweep_is_killed(tmp_path):
     """Kill -9 the whole sweep after its first cell; the rerun keeps that cell and runs the rest."""
     out = tmp_path / "out"
