@@ -419,19 +419,31 @@ def _diagnostics_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str
             ]
             if not sessions:
                 continue
-            means = []
-            for key in _DIAGNOSTICS:
-                values = [s[key] for s in sessions if isinstance(s.get(key), (int, float))]
-                means.append(f"{np.mean(values):.3f}" if values else "–")
+            means = [
+                _mean_or_dash([s[key] for s in sessions if isinstance(s.get(key), int | float)], "{:.3f}")
+                for key in _DIAGNOSTICS
+            ]
             rows.append(f"| {env} | {algo} | {len(sessions)} | " + " | ".join(means) + " |")
+    return _section(
+        "Denoising diagnostics (mean over feedback sessions and seeds)",
+        "Precision/recall: of the discriminator's trusted set against the truly clean labels; flip "
+        "accuracy: share of flips that undid a real mistake (from the env's evaluation-only "
+        "`feedback_log()`).",
+        ["env", "algo", "sessions", *_DIAGNOSTICS], rows,
+    )  # fmt: skip
+
+
+def _section(title: str, note: str, columns: Sequence[str], rows: Sequence[str]) -> list[str]:
+    """A report section: heading, note and a Markdown table of ``rows`` (nothing at all without rows)."""
     if not rows:
         return []
-    return ["## Denoising diagnostics (mean over feedback sessions and seeds)", "",
-            "Precision/recall: of the discriminator's trusted set against the truly clean labels; flip "
-            "accuracy: share of flips that undid a real mistake (from the env's evaluation-only "
-            "`feedback_log()`).", "",
-            "| env | algo | sessions | " + " | ".join(_DIAGNOSTICS) + " |",
-            "|---|---|---|" + "---|" * len(_DIAGNOSTICS), *rows, ""]  # fmt: skip
+    header = "| " + " | ".join(columns) + " |"
+    return [f"## {title}", "", note, "", header, "|" + "---|" * len(columns), *rows, ""]
+
+
+def _mean_or_dash(values: Sequence[float], form: str) -> str:
+    """The mean of ``values`` formatted by ``form``, or "–" for none."""
+    return form.format(np.mean(values)) if values else "–"
 
 
 def last_tau_lower(record: Mapping[str, Any]) -> float | None:
@@ -461,12 +473,12 @@ def _threshold_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str])
             seeds = ", ".join(f"{v:.3f}" for v in values)
             rows.append(f"| {env} | {algo} | {np.median(values):.3f} | {seeds} | "
                         f"{'–' if paper is None else f'{paper:g}'} |")  # fmt: skip
-    if not rows:
-        return []
-    return ["## Lower threshold tau_lower at the last feedback session", "",
-            "Per seed (in seed order) and their median; the paper's convergence value is from its "
-            "fixed-lower-bound comparison (0.972 Walker, 0.711 Button Press).", "",
-            "| env | algo | median | per seed | paper |", "|---|---|---|---|---|", *rows, ""]  # fmt: skip
+    return _section(
+        "Lower threshold tau_lower at the last feedback session",
+        "Per seed (in seed order) and their median; the paper's convergence value is from its "
+        "fixed-lower-bound comparison (0.972 Walker, 0.711 Button Press).",
+        ["env", "algo", "median", "per seed", "paper"], rows,
+    )  # fmt: skip
 
 
 def _timing_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
@@ -481,23 +493,22 @@ def _timing_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) ->
             runs = [r for r in groups.get((env, algo), []) if (r.get("seconds") or {}).get("total")]
             if not runs:
                 continue
-            shares = []
-            for name in columns:
-                known = [v for v in (_share(r, name) for r in runs) if v is not None]
-                shares.append(f"{100 * np.mean(known):.0f}%" if known else "–")
+            shares = [
+                _mean_or_dash([100 * v for r in runs if (v := _share(r, name)) is not None], "{:.0f}%")
+                for name in columns
+            ]
             minutes = np.mean([r["seconds"]["total"] for r in runs]) / 60
             rows.append(f"| {env} | {algo} | {len(runs)} | {minutes:.1f} | " + " | ".join(shares) + " |")
-    if not rows:
-        return []
-    return ["## Where a cell's time goes", "",
-            "Wall-clock minutes per cell (mean over seeds) and the share of them each part took (mean over "
-            "seeds): the parts the algorithm reports in `diagnostics()[\"seconds\"]` (each second in one "
-            "part; parts no cell spent time in are left out), `other` what they leave out (the loop, "
-            "logging), and `runner eval`, the runner's evaluation episodes, which run inside the training "
-            "env's steps (rime_agent counts them in its `env_steps`). \"–\": the algorithm reports no parts "
-            "(or its cells are from a commit before they were recorded).", "",
-            "| env | algo | cells | minutes | " + " | ".join(columns) + " |",
-            "|---|---|---|---|" + "---|" * len(columns), *rows, ""]  # fmt: skip
+    return _section(
+        "Where a cell's time goes",
+        "Wall-clock minutes per cell (mean over seeds) and the share of them each part took (mean over "
+        "seeds): the parts the algorithm reports in `diagnostics()[\"seconds\"]` (each second in one "
+        "part; parts no cell spent time in are left out), `other` what they leave out (the loop, "
+        "logging), and `runner eval`, the runner's evaluation episodes, which run inside the training "
+        "env's steps (rime_agent counts them in its `env_steps`). \"–\": the algorithm reports no parts "
+        "(or its cells are from a commit before they were recorded).",
+        ["env", "algo", "cells", "minutes", *columns], rows,
+    )  # fmt: skip
 
 
 def _reported_seconds(record: Mapping[str, Any]) -> dict[str, float]:
@@ -530,16 +541,16 @@ def _paper_table(groups: Mapping) -> list[str]:
                 f"{runs[0]['steps']:,} steps)")  # fmt: skip
         paper = f"{found.mean:g} ± {found.std:g} ({found.runs} runs, {found.table})"
         rows.append(f"| {env} | {algo} | {ours} | {paper} |")
-    if not rows:
-        return []
     runs = [r for (_, algo), rs in groups.items() for r in rs if paper_result(algo, r["task"], r["teacher"])]
-    return ["## Next to the paper", "",
-            "Not the same scale: the paper trains 2x1024 SAC networks (3x256 on Meta-World), batch 1024 "
-            f"(512), for 500k-1M env steps; ours: {_our_scale(runs)}, with the label budget of each run's "
-            "protocol scaled to its steps (see the labels table). Expect lower returns; compare the "
-            "ordering. "
-            "Meta-World tasks are v3 here and v2 in the paper (v3 changed some rewards and dynamics).", "",
-            "| env | algo | ours | paper |", "|---|---|---|---|", *sorted(rows), ""]  # fmt: skip
+    return _section(
+        "Next to the paper",
+        "Not the same scale: the paper trains 2x1024 SAC networks (3x256 on Meta-World), batch 1024 "
+        f"(512), for 500k-1M env steps; ours: {_our_scale(runs)}, with the label budget of each run's "
+        "protocol scaled to its steps (see the labels table). Expect lower returns; compare the "
+        "ordering. "
+        "Meta-World tasks are v3 here and v2 in the paper (v3 changed some rewards and dynamics).",
+        ["env", "algo", "ours", "paper"], sorted(rows),
+    )  # fmt: skip
 
 
 def _our_scale(runs: Sequence[Mapping[str, Any]]) -> str:
@@ -568,12 +579,12 @@ def _paper_average_table(groups: Mapping) -> list[str]:
         teachers = sorted({r["teacher"].removeprefix("mistake") for r in runs}, key=float)
         ours = f"{mean:.1f} ± {std:.1f} ({len(runs)} runs; eps {', '.join(teachers)})"
         rows.append(f"| {task} | {algo} | {ours} | {found.mean:g} ± {found.std:g} ({found.runs} runs) |")
-    if not rows:
-        return []
     rates = ", ".join(f"{e:g}" for e in MAIN_TABLE_ERROR_RATES)
-    return ["## Next to the paper's main table", "",
-            f"The paper's main table pools each algorithm's final results over five error rates ({rates}) "
-            "of the mistake teacher, 10 runs each; ours pools the mistake-teacher cells of this sweep, whose "
-            "error rates are listed. Only the ordering is comparable: the error rates and the scale (see "
-            "above) differ.", "",
-            "| task | algo | ours | paper |", "|---|---|---|---|", *rows, ""]  # fmt: skip
+    return _section(
+        "Next to the paper's main table",
+        f"The paper's main table pools each algorithm's final results over five error rates ({rates}) "
+        "of the mistake teacher, 10 runs each; ours pools the mistake-teacher cells of this sweep, whose "
+        "error rates are listed. Only the ordering is comparable: the error rates and the scale (see "
+        "above) differ.",
+        ["task", "algo", "ours", "paper"], rows,
+    )  # fmt: skip
