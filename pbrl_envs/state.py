@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+from pbrl_envs.atomic import atomic_path
 
 FORMAT = "pbrl_envs.state/1"
 """Written into every state file; a file of another format is refused."""
@@ -23,16 +24,11 @@ class StateFile:
 
     @staticmethod
     def write(path: str | os.PathLike[str], state: Mapping[str, Any]) -> None:
-        """Write ``state`` atomically (a temporary file renamed over ``path``): a kill never leaves half."""
+        """Write ``state`` atomically (:func:`pbrl_envs.atomic.atomic_path`): a kill never leaves half."""
         flat: dict[str, np.ndarray] = {"format": np.asarray(FORMAT)}
         _flatten(state, "", flat)
-        directory = os.path.dirname(os.path.abspath(path))
-        with tempfile.NamedTemporaryFile(dir=directory, suffix=".npz", delete=False) as handle:
+        with atomic_path(path) as temporary, temporary.open("wb") as handle:
             np.savez(handle, **flat)
-            handle.flush()
-            os.fsync(handle.fileno())
-            temporary = handle.name
-        os.replace(temporary, path)
 
     @staticmethod
     def read(path: str | os.PathLike[str]) -> dict[str, Any]:

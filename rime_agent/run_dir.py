@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from pbrl_envs import is_success_metric
+from pbrl_envs.atomic import atomic_path
 
 METRIC_COLUMNS = (
     "step", "phase", "episodes", "steps_per_second", "feedback_used", "labels", "train/episode_return",
@@ -152,10 +153,9 @@ class RunDir:
                 self.writer.add_scalar(tag, value, step)
 
     def write_json(self, name: str, data: Mapping[str, Any]) -> None:
-        """Write ``data`` to ``name`` atomically."""
-        tmp = self.path / f".{name}.tmp"
-        tmp.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
-        tmp.replace(self.path / name)
+        """Write ``data`` to ``name`` atomically (:func:`pbrl_envs.atomic.atomic_path`)."""
+        with atomic_path(self.path / name) as temporary:
+            temporary.write_text(json.dumps(data, indent=2, default=_json_default) + "\n")
 
     def read_json(self, name: str) -> dict[str, Any]:
         """Read a JSON file of the run."""

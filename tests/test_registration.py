@@ -153,6 +153,7 @@ def test_other_tasks_get_documented_defaults():
         "pbrl_envs.human.render",
         "pbrl_envs.human.encode",
         "pbrl_envs.human.server",
+        "pbrl_envs.atomic",
     ],
 )
 def test_docstring_examples_run(module):

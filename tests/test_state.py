@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import gymnasium as gym
@@ -268,3 +269,23 @@ def test_a_file_that_is_not_a_state_file_raises_a_value_error_naming_it(tmp_path
 def test_a_missing_state_file_is_file_not_found(tmp_path):
     with pytest.raises(FileNotFoundError):
         _stepped_env().load_state(str(tmp_path / "nowhere.npz"))
+
+
+def test_an_atomic_write_that_fails_leaves_the_old_file_and_no_temporary(tmp_path):
+    from pbrl_envs.atomic import atomic_path
+    from pbrl_envs.benchmark.cell import write_json
+
+    path = tmp_path / "record.json"
+    write_json(path, {"final": 1.0})
+    with pytest.raises(TypeError), atomic_path(path) as temporary:
+        temporary.write_text('{"final": ')
+        json.dumps(object())  # the writer fails half-way
+    with pytest.raises(FileNotFoundError, match="nothing was written"), atomic_path(path):
+        pass
+    assert json.loads(path.read_text()) == {"final": 1.0}
+    assert [p.name for p in tmp_path.iterdir()] == ["record.json"]
+    # the temporary keeps the suffix, so np.savez given its name writes it rather than name + ".npz"
+    with atomic_path(tmp_path / "arrays.npz") as temporary:
+        np.savez(str(temporary), x=np.arange(3))
+    assert np.load(tmp_path / "arrays.npz")["x"].tolist() == [0, 1, 2]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["arrays.npz", "record.json"]

@@ -39,6 +39,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from pbrl_envs.atomic import atomic_path
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, reveals_reward
 from pbrl_envs.benchmark.registry import load_algorithm
 from pbrl_envs.benchmark.schedule import EvaluationSchedule
@@ -337,20 +338,11 @@ def _git() -> dict[str, Any]:
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
     """Write ``data`` to ``path`` atomically and durably; NaN becomes null.
 
-    A temporary file is written and fsynced, then renamed over ``path``, and the directory is fsynced, so
-    that after a crash or power loss ``path`` holds either the old or the whole new content.
+    After a crash or power loss ``path`` holds either the old or the whole new content
+    (:func:`pbrl_envs.atomic.atomic_path`).
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with tmp.open("w") as handle:
-        handle.write(json.dumps(_finite(data), indent=2, default=_json_default) + "\n")
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    directory = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(directory)
-    finally:
-        os.close(directory)
+    with atomic_path(path) as temporary:
+        temporary.write_text(json.dumps(_finite(data), indent=2, default=_json_default) + "\n")
 
 
 def _finite(value: Any) -> Any:

@@ -66,14 +66,14 @@ Example:
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from pbrl_envs.atomic import atomic_path
 
 FORMAT = "pbrl_envs.preferences/2"
 """Written into every file."""
@@ -211,17 +211,8 @@ def write_dataset(path: str | Path, arrays: Mapping[str, Any]) -> Path:
     data = validate(arrays, "the arrays to write")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as handle:
-        temporary = handle.name
-        try:
-            np.savez_compressed(handle, **data)
-        except BaseException:
-            os.unlink(temporary)
-            raise
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(temporary, 0o666 & ~umask)  # as open() would make it, not the temporary file's 0600
-    os.replace(temporary, path)
+    with atomic_path(path) as temporary, temporary.open("wb") as handle:
+        np.savez_compressed(handle, **data)
     return path
 
 

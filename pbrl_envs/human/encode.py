@@ -20,12 +20,13 @@ Example:
 from __future__ import annotations
 
 import math
-import os
 import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from pbrl_envs.atomic import atomic_path
 
 MEDIA_TYPES: dict[str, str] = {".webm": "video/webm", ".webp": "image/webp"}
 """The Content-Type of each clip file extension (:data:`CLIP_FORMATS` plus the leading dot)."""
@@ -67,7 +68,8 @@ def ffmpeg_write(
         frames: The clip's frames.
         path: The file to write (replaced whole once complete).
         fps: Frames per second of playback.
-        container: ffmpeg's muxer name (``"webm"``, ``"mp4"``, ...): the temporary name has no extension.
+        container: ffmpeg's muxer name (``"webm"``, ``"mp4"``, ...), given explicitly rather than guessed
+            from the file name.
         codec_args: Output options: codec, pixel format, quality (e.g. :data:`VP9_ARGS` and ``-crf``).
 
     Raises:
@@ -77,20 +79,21 @@ def ffmpeg_write(
 
     frames = _check_frames(frames)
     path = Path(path)
-    temporary = path.with_name(path.name + ".part")
     height, width = frames.shape[1:3]
-    command = [
-        imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-v", "error", "-y",
-        "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{float(fps):g}", "-i", "-",
-        "-an", *codec_args, "-threads", "1", "-fflags", "+bitexact", "-flags", "+bitexact",
-        "-f", container, str(temporary),
-    ]  # fmt: skip
-    result = subprocess.run(command, input=frames.tobytes(), capture_output=True, check=False)
-    if result.returncode != 0:
-        temporary.unlink(missing_ok=True)
-        error = " ".join(result.stderr.decode(errors="replace").split())[:600]  # the first error is the cause
-        raise RuntimeError(f"ffmpeg could not write {path.name} (exit {result.returncode}): {error}")
-    os.replace(temporary, path)
+    with atomic_path(path) as temporary:
+        command = [
+            imageio_ffmpeg.get_ffmpeg_exe(), "-nostdin", "-v", "error", "-y",
+            "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{float(fps):g}",
+            "-i", "-",
+            "-an", *codec_args, "-threads", "1", "-fflags", "+bitexact", "-flags", "+bitexact",
+            "-f", container, str(temporary),
+        ]  # fmt: skip
+        result = subprocess.run(command, input=frames.tobytes(), capture_output=True, check=False)
+        if result.returncode != 0:
+            error = " ".join(result.stderr.decode(errors="replace").split())[
+                :600
+            ]  # the first error is the cause
+            raise RuntimeError(f"ffmpeg could not write {path.name} (exit {result.returncode}): {error}")
     return path
 
 
@@ -136,16 +139,15 @@ def write_webp(frames: np.ndarray, path: str | Path, *, fps: float, quality: int
 
     path = Path(path)
     images = [Image.fromarray(frame) for frame in _check_frames(frames)]
-    temporary = path.with_name(path.name + ".part")
-    images[0].save(
-        temporary,
-        format="WEBP",
-        save_all=True,
-        append_images=images[1:],
-        duration=round(1000 / float(fps)),
-        loop=0,
-        quality=int(quality),
-        method=0,
-    )
-    os.replace(temporary, path)
+    with atomic_path(path) as temporary:
+        images[0].save(
+            temporary,
+            format="WEBP",
+            save_all=True,
+            append_images=images[1:],
+            duration=round(1000 / float(fps)),
+            loop=0,
+            quality=int(quality),
+            method=0,
+        )
     return path
