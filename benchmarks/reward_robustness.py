@@ -41,6 +41,8 @@ import numpy as np
 import torch
 
 import pbrl_envs
+from pbrl_envs.atomic import atomic_path
+from pbrl_envs.benchmark.cell import provenance
 from pbrl_envs.benchmark.figures import save_with_legend_below
 from rime_agent import RIMEConfig
 from rime_agent.preferences import PreferenceDataset
@@ -257,17 +259,19 @@ def write_outputs(rows: list[dict], out: Path, command: str, seconds: float) -> 
     """Write ``results.csv`` (every run), ``results.json`` (with the command), ``table.md``, the plot."""
     out.mkdir(parents=True, exist_ok=True)
     with (out / "results.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))  # merged grids
         writer.writeheader()
         writer.writerows(rows)
-    (out / "results.json").write_text(
-        json.dumps({"command": command, "seconds": seconds, "runs": rows}, indent=1)
-    )
+    with atomic_path(out / "results.json") as temporary:  # what a resumed grid reads back
+        temporary.write_text(json.dumps({"command": command, "seconds": seconds, "runs": rows}, indent=1))
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     methods = list(dict.fromkeys(r["method"] for r in rows))  # run order (earlier grids' names too)
     epss = sorted({r["eps"] for r in rows})
     lines = ["# Reward robustness: held-out agreement with rational labels (mean ± std over seeds)", "",
              f"Command: `{command}`", ""]  # fmt: skip
+    commits = sorted({r["commit"] for r in rows if "commit" in r})
+    if commits:
+        lines += [f"Runs made at commit{'s' if len(commits) > 1 else ''} {', '.join(commits)}.", ""]
     metrics = (("agreement", "Agreement"), ("agreement_clear", "Agreement on pairs with a clear return gap"),
                ("spearman", "Spearman rank correlation"))  # fmt: skip
     for metric, title in metrics:
@@ -394,9 +398,12 @@ def main() -> None:
     start, rows = time.perf_counter(), []
     previous = args.out / "results.json"
     if previous.exists():  # resume: keep what an earlier (killed) run of this grid finished
-        rows = json.loads(previous.read_text())["runs"]
+        earlier = json.loads(previous.read_text())
+        rows, start = earlier["runs"], start - earlier["seconds"]  # seconds count both runs' time
         print(f"resuming: {len(rows)} runs in {previous}")
     done = {(r["task"], r["method"], r["eps"], r["seed"]) for r in rows}
+    environment = provenance()
+    commit = f"{environment['git_commit']}{'-dirty' if environment['git_dirty'] else ''}"  # each run's own
     for task in args.tasks:
         pool = build_pool(task, args.cache, args.episodes, args.noise)
         print(f"{task}: {len(pool.rewards)} segments ({int(pool.held_out.sum())} held out)", flush=True)
@@ -407,7 +414,10 @@ def main() -> None:
                         continue
                     result = train_and_score(pool, task, method, eps, seed, args.labels, args.per_session,
                                              args.held_out_pairs, overrides, args.clear_gap)  # fmt: skip
-                    rows.append({"task": task, "method": method, "eps": eps, "seed": seed, **result})
+                    rows.append(
+                        {"task": task, "method": method, "eps": eps, "seed": seed, **result, "commit": commit}
+                    )
+                    write_outputs(rows, args.out, command, time.perf_counter() - start)  # a kill loses a run
                 cell = [
                     r["agreement"] for r in rows if (r["task"], r["method"], r["eps"]) == (task, method, eps)
                 ]
@@ -415,9 +425,6 @@ def main() -> None:
                 print(
                     f"  eps {eps:g} {method:<40} agreement {np.mean(cell):.3f}  ({elapsed:.0f} s)", flush=True
                 )
-            write_outputs(
-                rows, args.out, command, time.perf_counter() - start
-            )  # after every eps: a kill loses little
     print(f"wrote {args.out}/table.md ({time.perf_counter() - start:.0f} s)")
 
 
