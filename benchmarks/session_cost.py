@@ -21,7 +21,6 @@ measured per-label cost). One torch thread, as the runner's cells.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -31,6 +30,7 @@ import torch
 from reward_robustness import reward_config
 
 import pbrl_envs
+from pbrl_envs.benchmark.cell import provenance, write_json
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.reward_training import build_reward_learner
 
@@ -88,7 +88,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     protocol = pbrl_envs.protocol_for(args.task, 0.3)
     preset = reward_config(args.task, "rime", protocol.total_feedback, protocol.feedback_per_session, ())
-    result: dict = {"task": args.task, "epochs": args.epochs, "threads": args.threads, "algos": {}}
+    result: dict = {"task": args.task, "epochs": args.epochs, "threads": args.threads, "algos": {},
+                    "environment": provenance()}  # fmt: skip
     print(f"reward training per session on {args.task}, {args.epochs} epochs, {args.threads} torch thread(s)")
     for algo in args.algos:
         rows = [timed_session(args.task, algo, n, args.epochs, args.seed) for n in args.labels]
@@ -115,7 +116,7 @@ def main() -> None:
             f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
             for k, v in vars(args).items() if k != "out" and v is not None
         ) + f" --out {args.out}"  # fmt: skip
-        args.out.write_text(json.dumps(result, indent=2) + "\n")
+        write_json(args.out, result)
         print(f"\nwrote {args.out}")
 
 
