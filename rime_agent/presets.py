@@ -3,7 +3,9 @@
 The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-exported here:
 
 - ``paper``: the paper's networks, batch sizes and schedules (its SAC, PEBBLE and RIME tables, the env's
-  protocol for budgets and steps): 1M steps, for a GPU machine (``run.device=auto``).
+  protocol for budgets and steps, through :meth:`pbrl_envs.Protocol.scaled` at the protocol's own length,
+  which changes only a schedule that would not fit: Meta-World's 200 sessions every 5000 steps from step
+  10,000 would end past 1M, so they come every 4900): 1M steps, for a GPU machine (``run.device=auto``).
 - ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, the env's protocol scaled to that length by
   :meth:`pbrl_envs.Protocol.scaled` (``feedback.spread_budget``; on Walker-walk-mistake0.3: 1000 labels,
   100 a session, every 10k steps); about 40 minutes on one core.
@@ -22,6 +24,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -178,10 +181,28 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
             f"pre-training (pretrain.seed_steps + pretrain.unsupervised_steps = {pretrain_end}) must end "
             f"before run.total_steps={run.total_steps}"
         )
+    _check_sessions_fit(feedback.total, feedback.per_session, feedback.every, pretrain_end, run.total_steps)
     if config.reward.min_epochs > config.reward.max_epochs:
         r = config.reward
         raise ValueError(f"reward.min_epochs={r.min_epochs} exceeds reward.max_epochs={r.max_epochs}")
     return _resolve_warmup(config)
+
+
+def _check_sessions_fit(total: int, per_session: int, every: int, first: int, total_steps: int) -> None:
+    """Refuse a schedule whose last session would not come before the run's last step.
+
+    The agent asks its first session at step ``first`` and then one every ``every`` steps, so such a run
+    would end with labels of its budget never asked.
+    """
+    sessions = math.ceil(total / per_session)
+    last = first + (sessions - 1) * every
+    if sessions and last >= total_steps:
+        raise ValueError(
+            f"the feedback schedule does not fit the run: feedback.total={total} in sessions of "
+            f"{per_session} every {every} steps from step {first} asks its last session at step {last}, "
+            f"not before run.total_steps={total_steps}; lower feedback.total or feedback.every, lengthen "
+            "the run, or set feedback.spread_budget=true"
+        )
 
 
 def _resolve_warmup(config: RIMEConfig) -> RIMEConfig:

@@ -90,7 +90,7 @@ ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType({a.name: a for a in _TABL
 
 
 PRESETS: Mapping[str, Mapping[str, Any]] = {
-    "paper": {"run.device": "auto"},
+    "paper": {"run.device": "auto", "feedback.spread_budget": True},
     "cpu": {
         "sac.net_arch": (256, 256),
         "sac.batch_size": 256,

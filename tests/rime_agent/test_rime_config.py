@@ -93,7 +93,10 @@ def test_meta_world_gets_its_own_paper_values():
     assert cfg.denoise.beta_decay == pytest.approx(1 / 300) and cfg.denoise.adt_drop_rate == pytest.approx(
         3e-4
     )
-    assert cfg.feedback.total == 80000 and cfg.feedback.every == 5000
+    # 200 sessions every 5000 steps from step 10,000 would end past 1M: the paper preset spreads them by
+    # Protocol.scaled at the protocol's own length, every 4900 (the official code asked 199 of them).
+    assert cfg.feedback.total == 80000 and cfg.feedback.every == 4900 and env.protocol.feedback_every == 5000
+    assert cfg.pretrain.seed_steps + cfg.pretrain.unsupervised_steps + 199 * 4900 < cfg.run.total_steps
 
 
 @pytest.mark.parametrize(("algo", "unsupervised"), [("rime", 2000), ("rime-no-ws", 9000), ("pebble", 9000),
@@ -153,9 +156,21 @@ def test_budget_beyond_the_envs_and_a_schedule_that_does_not_fit_are_refused():
     env = walker()
     with pytest.raises(ValueError, match=r"feedback.total=5000 exceeds the env's feedback budget of 1000"):
         resolve(RIMEConfig.preset("paper").override({"feedback.total": 5000}), env.task, env.protocol, 1000)
-    short = RIMEConfig.preset("paper").override({"run.total_steps": 5000})
+    explicit = RIMEConfig.preset("paper").override({"feedback.spread_budget": False})  # the protocol as given
+    short = explicit.override({"run.total_steps": 5000})
     with pytest.raises(ValueError, match=r"pre-training .* = 10000\) must end before run.total_steps=5000"):
         resolve(short, env.task, env.protocol, 1000)
+    # An explicit schedule whose last session would come at or after the run's last step: 10 sessions every
+    # 20,000 steps from step 10,000 end at 190,000.
+    explicit = explicit.override({"run.total_steps": 190_000})
+    with pytest.raises(ValueError, match=r"feedback.total=1000 in sessions of 100 every 20000 steps from "
+                                         r"step 10000 asks its last session at step 190000, not before "
+                                         r"run.total_steps=190000"):  # fmt: skip
+        resolve(explicit, env.task, env.protocol, 1000)
+    assert resolve(explicit.override({"run.total_steps": 190_001}), env.task, env.protocol, 1000)
+    dense = RIMEConfig.preset("cpu").override({"feedback.spread_budget": False, "feedback.every": 20_000})
+    with pytest.raises(ValueError, match=r"the feedback schedule does not fit the run"):
+        resolve(dense, env.task, env.protocol, 1000)  # the cpu preset's 120k steps with the paper's interval
     # The cpu preset spreads the budget by Protocol.scaled, which shrinks pre-training to a third of the run:
     # 1000 and 9000 in proportion to 5000 // 3 = 1666, rounded down.
     spread = RIMEConfig.preset("cpu").override({"run.total_steps": 5000})
