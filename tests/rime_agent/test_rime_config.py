@@ -193,6 +193,27 @@ def test_the_spread_presets_take_their_schedule_from_protocol_scaled(task, algo)
     assert (demo.feedback.total, demo.feedback.every, demo.pretrain.unsupervised_steps) == (500, 1800, 3000)
 
 
+@pytest.mark.parametrize("env_id", ["PbRL/Button-press-mistake0.3-v0", "PbRL/Hammer-mistake0.2-v0"])
+@pytest.mark.parametrize("preset", ["cpu", "paper"])
+def test_every_algorithm_resolves_one_schedule_and_budget_on_meta_world(env_id, preset):
+    from pbrl_envs import AlgorithmConfig
+
+    env = gym.make(env_id).unwrapped
+    steps = PRESETS[preset].get("run.total_steps", env.protocol.total_steps)
+    scaled = env.protocol.scaled(steps)
+    expected = (scaled.total_feedback, scaled.feedback_per_session, scaled.feedback_every, scaled.seed_steps,
+                scaled.unsupervised_steps, steps)  # fmt: skip
+    runner = AlgorithmConfig(total_steps=steps, preset=preset).run_protocol(env)
+    for algo in ALGORITHMS:
+        standalone = resolve(RIMEConfig.preset(preset, algo), env.task, env.protocol, env.feedback_left)
+        given = RIMEConfig.preset(preset, algo).override({"feedback.spread_budget": False})  # as the runner
+        cell = resolve(given, env.task, runner, env.feedback_left)
+        for cfg in (standalone, cell):
+            f, p, run = cfg.feedback, cfg.pretrain, cfg.run
+            schedule = (f.total, f.per_session, f.every, p.seed_steps, p.unsupervised_steps, run.total_steps)
+            assert schedule == expected, (algo, schedule)  # no Meta-World variant has its own pre-training
+
+
 def test_the_runner_s_protocol_decides_the_schedule_of_every_variant():
     from pbrl_envs import AlgorithmConfig, protocol_for
     from rime_agent.algorithms import pebble, rime
