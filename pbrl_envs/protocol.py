@@ -19,18 +19,26 @@ what rime_agent's ``cpu`` and ``demo`` presets use). One rule, applied in this o
 
 1. Pre-training (``seed_steps + unsupervised_steps``) ends by a third of the run: if it is longer, both
    parts shrink in proportion (rounded down). Runs of the protocol's length are never affected.
-2. The sessions: ``sessions = ceil(total_feedback / feedback_per_session)``, the first right after
-   pre-training, then one every ``feedback_every = max(100, min(protocol's every, spread))`` steps, where
+2. A run shorter than the protocol's asks at most :data:`MAX_SCALED_SESSIONS` (10) sessions, each of the
+   protocol's size: where the protocol has more (Meta-World's 200), the budget is cut to
+   ``10 * feedback_per_session`` and the protocol's interval grows in proportion
+   (``every * sessions // 10``), so that the fewer sessions still span the protocol's feedback phase.
+   Every other protocol has 10 sessions or fewer and is not changed by this rule.
+3. The sessions: ``sessions = ceil(total_feedback / feedback_per_session)``, the first right after
+   pre-training, then one every ``feedback_every = max(100, min(every, spread))`` steps, where
    ``spread = (total_steps - pre-training) // (sessions + 1)``, rounded down to a multiple of 100: the
    whole budget is asked, and the last session still leaves an interval of training after it.
-3. Where even 100-step intervals cannot fit every session (a run of a few thousand steps), the budget
+4. Where even 100-step intervals cannot fit every session (a run of a few thousand steps), the budget
    shrinks to the whole sessions that fit: ``total_feedback = min(total, fit * per_session)`` with
    ``fit = (total_steps - pre-training) // feedback_every``.
 
 Labels per session and evaluation are never changed. Scaling a scaled protocol to the same length changes
 nothing. Walker-walk at mistake 0.3 scaled to 120k steps keeps its 1,000 labels, 100 a session, every
-10,000 steps after 10,000 steps of pre-training. The rule is :func:`_scaled_pretraining` and
-:func:`_scaled_sessions`; a change of the rule (e.g. for Meta-World's 200 sessions) belongs there.
+10,000 steps after 10,000 steps of pre-training; Button-press at mistake 0.3 gets the same (20,000 labels
+in 200 sessions cut to 1,000 in 10). Why 10: a session trains the reward model on every label held, so a
+run's reward training grows with the square of its session count (measured in
+``benchmarks/results/session_cost.json``); 200 sessions would cost a cpu-scale run hours. The rule is
+:func:`_scaled_pretraining` and :func:`_scaled_sessions`.
 """
 
 from __future__ import annotations
@@ -44,6 +52,10 @@ from pbrl_envs.suites.spec import TaskSpec
 MIN_SESSION_INTERVAL = 100
 """The shortest interval between feedback sessions that :meth:`Protocol.scaled` makes, in env steps (also
 the multiple intervals are rounded down to)."""
+
+MAX_SCALED_SESSIONS = 10
+"""The most feedback sessions a run shorter than its protocol asks (rule 2 of :meth:`Protocol.scaled`): the
+session count of every protocol but Meta-World's (whose 200 sessions are cut to this many)."""
 
 PRETRAINING_SHARE = 3
 """Scaled pre-training ends by ``total_steps // PRETRAINING_SHARE``."""
@@ -131,7 +143,9 @@ class Protocol:
         )
         span = total_steps - seed - unsupervised
         per_session, every = self.feedback_per_session, self.feedback_every
-        total, every = _scaled_sessions(self.total_feedback, per_session, every, span)
+        total, every = _scaled_sessions(
+            self.total_feedback, per_session, every, span, shorter=total_steps < self.total_steps
+        )
         values = {"total_steps": total_steps, "seed_steps": seed, "unsupervised_steps": unsupervised,
                   "total_feedback": total, "feedback_every": every}  # fmt: skip
         if all(getattr(self, name) == value for name, value in values.items()):
@@ -149,11 +163,16 @@ def _scaled_pretraining(seed_steps: int, unsupervised_steps: int, limit: int) ->
     return seed_steps * limit // pretraining, unsupervised_steps * limit // pretraining
 
 
-def _scaled_sessions(total: int, per_session: int, every: int, span: int) -> tuple[int, int]:
-    """``(total_feedback, feedback_every)`` for ``span`` steps after pre-training (rules 2 and 3)."""
+def _scaled_sessions(
+    total: int, per_session: int, every: int, span: int, shorter: bool
+) -> tuple[int, int]:
+    """``(total_feedback, feedback_every)`` for ``span`` steps after pre-training (rules 2 to 4)."""
     sessions = math.ceil(total / per_session) if total else 0
     if sessions == 0:
         return total, every
+    if shorter and sessions > MAX_SCALED_SESSIONS:  # rule 2: fewer sessions over the protocol's span
+        every = every * sessions // MAX_SCALED_SESSIONS
+        sessions, total = MAX_SCALED_SESSIONS, MAX_SCALED_SESSIONS * per_session
     spread = span // (sessions + 1) // MIN_SESSION_INTERVAL * MIN_SESSION_INTERVAL
     every = max(MIN_SESSION_INTERVAL, min(every, spread))
     fit = max(0, span) // every

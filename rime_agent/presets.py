@@ -8,7 +8,11 @@ The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-
   10,000 would end past 1M, so they come every 4900): 1M steps, for a GPU machine (``run.device=auto``).
 - ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, the env's protocol scaled to that length by
   :meth:`pbrl_envs.Protocol.scaled` (``feedback.spread_budget``; on Walker-walk-mistake0.3: 1000 labels,
-  100 a session, every 10k steps); about 40 minutes on one core.
+  100 a session, every 10k steps); about 45 minutes on one core. A run shorter than its protocol asks at
+  most 10 sessions of the protocol's size (``pbrl_envs.protocol.MAX_SCALED_SESSIONS``), which cuts only
+  Meta-World's 200: Button-press-mistake0.3 gets Walker's 1000 labels, 100 every 10k steps, and
+  Hammer-mistake0.2 2000, 200 every 10k. Reward training grows with the square of the session count;
+  200 sessions would cost a cpu run hours (``benchmarks/session_cost.py``).
 - ``demo``: ``cpu`` shortened to 15k steps and 500 labels (5 sessions): a few minutes, for ``make demo``.
 - ``smoke``: tiny networks and schedules that finish in well under a minute, for tests.
 

@@ -30,8 +30,14 @@ def test_walker_at_the_cpu_length_keeps_its_protocol():
         ("Walker-walk", 0.3, 15_000, (500, 4500, 1000, 900)),
         # Cheetah as Walker: the protocol's 9000 unsupervised steps (RIME's 2000 is the agent's, not this).
         ("Cheetah-run", 0.3, 120_000, (1000, 9000, 1000, 10_000)),
-        # Button-press: 200 sessions over 110000 steps: 110000 // 201 = 547 -> 500.
-        ("Button-press", 0.3, 120_000, (1000, 9000, 20_000, 500)),
+        # Button-press: 200 sessions in a shorter run are cut to 10 (1000 labels), their interval grown to
+        # 5000 * 200 // 10 = 100000; 10 sessions over 110000 steps: 110000 // 11 = 10000.
+        ("Button-press", 0.3, 120_000, (1000, 9000, 1000, 10_000)),
+        # Hammer at mistake 0.2 (200 sessions of 200) at 250k: 2000 labels; 240000 // 11 = 21818 -> 21800.
+        ("Hammer", 0.2, 250_000, (1000, 9000, 2000, 21_800)),
+        # Just below the protocol's length the cut applies (989999 // 11 = 89999 -> 89900); at it, the
+        # protocol's own 200 sessions (the next case).
+        ("Button-press", 0.3, 999_999, (1000, 9000, 1000, 89_900)),
         # At 1M the protocol's 5000 leaves no room after the 200th session: 990000 // 201 = 4925 -> 4900.
         ("Button-press", 0.3, 1_000_000, (1000, 9000, 20_000, 4900)),
         # Reacher 1200 (the smoke sweep): pre-training 400 (40 + 360); 10 sessions want 800 // 11 = 72 steps

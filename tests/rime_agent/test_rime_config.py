@@ -51,9 +51,11 @@ def test_reward_training_follows_the_official_scripts(preset):
     # run_parallel.sh: reward_update 50 / least_reward_update 15 (DMControl), 10 / 5 (Meta-World); the stop
     # rule `epoch > least` on 0-based epochs runs at least least + 2; train_RIME.py's warm-up is
     # int(1/3 * max_feedback / reward_batch * least + 0.5): 50 on Walker, 333 on Button Press and Hammer
+    # (200 sessions); the cpu preset's 10 Meta-World sessions (Protocol.scaled) give int(10 * 5 / 3 + 0.5)
+    metaworld = 333 if preset == "paper" else 17
     for env_id, epochs, warmup in [("PbRL/Walker-walk-mistake0.3-v0", (17, 50), 50),
-                                   ("PbRL/Button-press-mistake0.3-v0", (7, 10), 333),
-                                   ("PbRL/Hammer-mistake0.3-v0", (7, 10), 333)]:  # fmt: skip
+                                   ("PbRL/Button-press-mistake0.3-v0", (7, 10), metaworld),
+                                   ("PbRL/Hammer-mistake0.3-v0", (7, 10), metaworld)]:  # fmt: skip
         env = gym.make(env_id).unwrapped
         cfg = resolve(RIMEConfig.preset(preset), env.task, env.protocol, env.feedback_left)
         assert (cfg.reward.min_epochs, cfg.reward.max_epochs) == epochs, env_id
