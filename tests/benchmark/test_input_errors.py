@@ -86,8 +86,10 @@ def test_records_are_fsynced_then_renamed_then_the_directory_is_fsynced(tmp_path
     monkeypatch.setattr(os, "replace", replace)
     path = tmp_path / "record.json"
     write_json(path, {"final": float("nan")})
-    tmp = tmp_path / f".record.json.{os.getpid()}.tmp"
+    tmp = Path(events[0][1])  # pbrl_envs.atomic.atomic_path's hidden temporary next to the record
+    assert tmp.parent == tmp_path and tmp.name.startswith(".record.") and tmp.name.endswith(".part.json")
     assert events == [("fsync", str(tmp)), ("replace", f"{tmp} -> {path}"), ("fsync", str(tmp_path))]
+    assert not tmp.exists()
     assert json.loads(path.read_text()) == {"final": None}
 
 
