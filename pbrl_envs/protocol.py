@@ -115,11 +115,13 @@ class Protocol:
         """
         return tuple(self.pretraining_steps + k * self.feedback_every for k in range(self.sessions))
 
-    def scaled(self, total_steps: int) -> Protocol:
+    def scaled(self, total_steps: int, cap_sessions: bool = True) -> Protocol:
         """This protocol for a run of ``total_steps`` env steps, by the rule of :mod:`pbrl_envs.protocol`.
 
         Args:
             total_steps: The run's length.
+            cap_sessions: Apply rule 2 (at most :data:`MAX_SCALED_SESSIONS` sessions in a shorter run);
+                ``False`` keeps a budget someone chose explicitly.
 
         Raises:
             ValueError: If ``total_steps`` is not a positive int.
@@ -144,7 +146,11 @@ class Protocol:
         span = total_steps - seed - unsupervised
         per_session, every = self.feedback_per_session, self.feedback_every
         total, every = _scaled_sessions(
-            self.total_feedback, per_session, every, span, shorter=total_steps < self.total_steps
+            self.total_feedback,
+            per_session,
+            every,
+            span,
+            shorter=cap_sessions and total_steps < self.total_steps,
         )
         values = {"total_steps": total_steps, "seed_steps": seed, "unsupervised_steps": unsupervised,
                   "total_feedback": total, "feedback_every": every}  # fmt: skip
@@ -163,9 +169,7 @@ def _scaled_pretraining(seed_steps: int, unsupervised_steps: int, limit: int) ->
     return seed_steps * limit // pretraining, unsupervised_steps * limit // pretraining
 
 
-def _scaled_sessions(
-    total: int, per_session: int, every: int, span: int, shorter: bool
-) -> tuple[int, int]:
+def _scaled_sessions(total: int, per_session: int, every: int, span: int, shorter: bool) -> tuple[int, int]:
     """``(total_feedback, feedback_every)`` for ``span`` steps after pre-training (rules 2 to 4)."""
     sessions = math.ceil(total / per_session) if total else 0
     if sessions == 0:

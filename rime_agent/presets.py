@@ -124,7 +124,8 @@ def run_schedule(config: RIMEConfig, protocol: Protocol, env_budget: int) -> Pro
         "seed_steps": pretrain.seed_steps, "unsupervised_steps": pretrain.unsupervised_steps,
     }  # fmt: skip
     schedule = replace(protocol, **{k: v for k, v in explicit.items() if v is not None})
-    return schedule.scaled(config.run.total_steps or protocol.total_steps)
+    # An explicit feedback.total is kept (and checked against the env's budget), not cut to 10 sessions.
+    return schedule.scaled(config.run.total_steps or protocol.total_steps, feedback.total is None)
 
 
 def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: int) -> RIMEConfig:

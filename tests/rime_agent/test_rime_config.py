@@ -336,3 +336,12 @@ def test_entry_points_build_each_variant():
     module, attr = group["pebble-tce"].split(":")
     agent = getattr(importlib.import_module(module), attr)(FAST_ENV, 3, RIMEConfig.preset("smoke"))
     assert agent.config.algo == "pebble-tce" and agent.config.reward.loss == "tce" and agent.seed == 3
+
+
+def test_an_explicit_budget_is_not_cut_to_ten_sessions():
+    env = gym.make("PbRL/Button-press-mistake0.3-v0").unwrapped
+    cut = resolve(RIMEConfig.preset("cpu"), env.task, env.protocol, env.feedback_left)
+    assert (cut.feedback.total, cut.feedback.every) == (1000, 10_000)  # the protocol's 20,000 in 10 sessions
+    explicit = RIMEConfig.preset("cpu").override({"feedback.total": 2000})
+    given = resolve(explicit, env.task, env.protocol, 20_000)
+    assert (given.feedback.total, given.feedback.per_session, given.feedback.every) == (2000, 100, 5000)
