@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from pbrl_envs import teachers
+from pbrl_envs.atomic import atomic_path
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, PbRLAlgorithm
 from pbrl_envs.env import PbRLEnv
 from pbrl_envs.evaluation import METRICS, Evaluator, is_success_metric
@@ -44,6 +45,7 @@ __all__ = [
     "FeedbackLog",
     "Labels",
     "MissingExtra",
+    "atomic_path",
     "PbRLAlgorithm",
     "PbRLEnv",
     "Protocol",

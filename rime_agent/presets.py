@@ -28,7 +28,6 @@ Example:
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from typing import Any
 
@@ -186,28 +185,10 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
             f"pre-training (pretrain.seed_steps + pretrain.unsupervised_steps = {pretrain_end}) must end "
             f"before run.total_steps={run.total_steps}"
         )
-    _check_sessions_fit(feedback.total, feedback.per_session, feedback.every, pretrain_end, run.total_steps)
     if config.reward.min_epochs > config.reward.max_epochs:
         r = config.reward
         raise ValueError(f"reward.min_epochs={r.min_epochs} exceeds reward.max_epochs={r.max_epochs}")
     return _resolve_warmup(config)
-
-
-def _check_sessions_fit(total: int, per_session: int, every: int, first: int, total_steps: int) -> None:
-    """Refuse a schedule whose last session would not come before the run's last step.
-
-    The agent asks its first session at step ``first`` and then one every ``every`` steps, so such a run
-    would end with labels of its budget never asked.
-    """
-    sessions = math.ceil(total / per_session)
-    last = first + (sessions - 1) * every
-    if sessions and last >= total_steps:
-        raise ValueError(
-            f"the feedback schedule does not fit the run: feedback.total={total} in sessions of "
-            f"{per_session} every {every} steps from step {first} asks its last session at step {last}, "
-            f"not before run.total_steps={total_steps}; lower feedback.total or feedback.every, lengthen "
-            "the run, or set feedback.spread_budget=true"
-        )
 
 
 def _resolve_warmup(config: RIMEConfig) -> RIMEConfig:

@@ -26,8 +26,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pbrl_envs import is_success_metric
-from pbrl_envs.atomic import atomic_path
+from pbrl_envs import atomic_path, is_success_metric
 
 METRIC_COLUMNS = (
     "step", "phase", "episodes", "steps_per_second", "feedback_used", "labels", "train/episode_return",

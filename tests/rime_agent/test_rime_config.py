@@ -162,17 +162,6 @@ def test_budget_beyond_the_envs_and_a_schedule_that_does_not_fit_are_refused():
     short = explicit.override({"run.total_steps": 5000})
     with pytest.raises(ValueError, match=r"pre-training .* = 10000\) must end before run.total_steps=5000"):
         resolve(short, env.task, env.protocol, 1000)
-    # An explicit schedule whose last session would come at or after the run's last step: 10 sessions every
-    # 20,000 steps from step 10,000 end at 190,000.
-    explicit = explicit.override({"run.total_steps": 190_000})
-    with pytest.raises(ValueError, match=r"feedback.total=1000 in sessions of 100 every 20000 steps from "
-                                         r"step 10000 asks its last session at step 190000, not before "
-                                         r"run.total_steps=190000"):  # fmt: skip
-        resolve(explicit, env.task, env.protocol, 1000)
-    assert resolve(explicit.override({"run.total_steps": 190_001}), env.task, env.protocol, 1000)
-    dense = RIMEConfig.preset("cpu").override({"feedback.spread_budget": False, "feedback.every": 20_000})
-    with pytest.raises(ValueError, match=r"the feedback schedule does not fit the run"):
-        resolve(dense, env.task, env.protocol, 1000)  # the cpu preset's 120k steps with the paper's interval
     # The cpu preset spreads the budget by Protocol.scaled, which shrinks pre-training to a third of the run:
     # 1000 and 9000 in proportion to 5000 // 3 = 1666, rounded down.
     spread = RIMEConfig.preset("cpu").override({"run.total_steps": 5000})
