@@ -115,6 +115,10 @@ def run_schedule(config: RIMEConfig, protocol: Protocol, env_budget: int) -> Pro
     What ``feedback.spread_budget`` resolves against: the one rule of :meth:`pbrl_envs.Protocol.scaled`.
     The unsupervised steps in it are the protocol's (or the config's own), never RIME's shorter warm-start
     phase, so that every variant gets the same sessions.
+
+    Raises:
+        ValueError: If an explicit ``feedback.total`` does not fit the run: the rule spreads the env's
+            budget by cutting what does not fit, but a budget someone chose is refused, not cut.
     """
     feedback, pretrain = config.feedback, config.pretrain
     explicit = {
@@ -124,7 +128,15 @@ def run_schedule(config: RIMEConfig, protocol: Protocol, env_budget: int) -> Pro
     }  # fmt: skip
     schedule = replace(protocol, **{k: v for k, v in explicit.items() if v is not None})
     # An explicit feedback.total is kept (and checked against the env's budget), not cut to 10 sessions.
-    return schedule.scaled(config.run.total_steps or protocol.total_steps, feedback.total is None)
+    scaled = schedule.scaled(config.run.total_steps or protocol.total_steps, feedback.total is None)
+    if feedback.total is not None and scaled.total_feedback < feedback.total:
+        start = scaled.seed_steps + scaled.unsupervised_steps
+        raise ValueError(
+            f"feedback.total={feedback.total} does not fit the run: sessions of {scaled.feedback_per_session} "
+            f"every {scaled.feedback_every} steps from step {start} ask at most {scaled.total_feedback} labels "
+            f"before run.total_steps={scaled.total_steps}; lower feedback.total or lengthen the run"
+        )
+    return scaled
 
 
 def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: int) -> RIMEConfig:

@@ -205,6 +205,26 @@ def test_every_algorithm_resolves_one_schedule_and_budget_on_meta_world(env_id, 
             assert schedule == expected, (algo, schedule)  # no Meta-World variant has its own pre-training
 
 
+@pytest.mark.parametrize("algo", ["rime", "pebble"])
+def test_the_preset_refuses_a_budget_that_does_not_fit_the_run_on_meta_world(algo):
+    env = gym.make("PbRL/Button-press-mistake0.3-v0").unwrapped
+    whole = RIMEConfig.preset("cpu", algo).override({"feedback.total": 20_000})  # the env's whole budget
+    # At 120k steps it fits: pre-training 1000 + 9000, then 200 sessions of 100, every 500 steps.
+    fits = resolve(whole, env.task, env.protocol, env.feedback_left)
+    assert (fits.feedback.total, fits.feedback.per_session, fits.feedback.every) == (20_000, 100, 500)
+    # At 25k steps pre-training shrinks to 833 + 7499 and sessions come at the minimum interval (100 steps):
+    # 166 of them before the end, 16,600 labels. The rule would cut an env's budget to that; an explicit
+    # budget is refused instead, with the values named.
+    short = whole.override({"run.total_steps": 25_000})
+    message = (r"feedback.total=20000 does not fit the run: sessions of 100 every 100 steps from step 8332 "
+               r"ask at most 16600 labels before run.total_steps=25000; lower feedback.total or lengthen")
+    with pytest.raises(ValueError, match=message):
+        resolve(short, env.task, env.protocol, env.feedback_left)
+    cut = resolve(short.override({"feedback.total": None}), env.task, env.protocol, env.feedback_left)
+    # The env's budget by rules 2 and 3: 10 sessions of 100, spread over the 16,668 steps left (1500 apart).
+    assert (cut.feedback.total, cut.feedback.every) == (1000, 1500)
+
+
 def test_the_runner_s_protocol_decides_the_schedule_of_every_variant():
     from pbrl_envs import AlgorithmConfig, protocol_for
     from rime_agent.algorithms import pebble, rime
@@ -281,6 +301,11 @@ def test_cli_values_are_parsed_by_field_type():
         (
             ["--env", FAST_ENV, "--feedback.total", "5000"],
             "feedback.total=5000 exceeds the env's feedback budget",
+        ),
+        (
+            ["--env", "PbRL/Button-press-mistake0.3-v0", "--preset", "cpu", "--feedback.total", "20000",
+             "--run.total_steps", "25000"],
+            "feedback.total=20000 does not fit the run: sessions of 100 every 100 steps from step 8332",
         ),
         (["--env", "PbRL/Walker-walk-mistake0.9-v0"], "--env PbRL/Walker-walk-mistake0.9-v0: Environment"),
         (["--preset", "smoke"], "--env is required"),
