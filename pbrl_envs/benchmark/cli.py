@@ -5,6 +5,7 @@ r"""``pbrl-bench``: run a sweep, see its state, write its report, list the algor
     pbrl-bench run --sweep benchmarks/sweeps/walker_cpu.toml      # the same, from a TOML file
     pbrl-bench status results/DIR
     pbrl-bench report results/DIR
+    pbrl-bench report results/DIR --with results/REUSED --with before=results/OLD
     pbrl-bench list                                   # each algorithm, with its one-line description
 
 A sweep file holds the same keys as the ``run`` options (``algos``, ``envs``, ``seeds``, ``preset``,
@@ -79,6 +80,11 @@ def _parser() -> argparse.ArgumentParser:
     report = commands.add_parser("report", help="write report.md and figures for a sweep")
     report.add_argument("out", type=Path, metavar="OUT", help="the sweep's folder (run's --out)")
     report.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    report.add_argument(
+        "--with", dest="include", action="append", default=[], metavar="[TAG=]DIR",
+        help="another sweep folder whose records join OUT's (a reused row); TAG=DIR names its algorithms "
+        "'algo (TAG)', to set two versions side by side; repeatable",
+    )  # fmt: skip
     commands.add_parser("list", help="the registered algorithms")
     return parser
 
@@ -211,11 +217,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "status":
             return _status(args.out)
         if args.command == "report":
-            from pbrl_envs.benchmark.report import write_report
+            from pbrl_envs.benchmark.report import source, write_report
 
-            for record, problem in read_records(args.out)[1].items():
-                print(f"pbrl-bench: left out {record}: {problem}", file=sys.stderr)
-            path = write_report(args.out, seed=args.seed)
+            for folder in [args.out, *(source(spec)[0] for spec in args.include)]:
+                for record, problem in read_records(folder)[1].items():
+                    print(f"pbrl-bench: left out {record}: {problem}", file=sys.stderr)
+            path = write_report(args.out, seed=args.seed, include=args.include)
             print(f"wrote {path}")
             return 0
         return _list()

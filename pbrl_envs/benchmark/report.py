@@ -67,26 +67,37 @@ def _group(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[M
     return dict(groups)
 
 
-def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Path:
+def write_report(
+    out: str | Path, seed: int = 0, repetitions: int = 2000, include: Sequence[str | Path] = ()
+) -> Path:
     """Write ``out/report.md``, ``out/curves.png`` and ``out/final_vs_error_rate.png``; returns the report.
 
     Records that are not good records (:func:`pbrl_envs.benchmark.sweep.read_records`) are left out and
     named in the report.
 
+    Args:
+        out: The sweep's folder; the report is written there.
+        seed: Seed of the bootstrap.
+        repetitions: Bootstrap repetitions.
+        include: Other sweep folders whose records join ``out``'s (a row run once and reused, such as
+            Walker-walk's cells in a four-task grid), each ``DIR`` or ``TAG=DIR``. A tag names that folder's
+            algorithms ``algo (TAG)``: two versions of an algorithm side by side, before and after a change.
+
     Raises:
-        FileNotFoundError: If ``out`` holds no finished cell.
+        FileNotFoundError: If ``out`` holds no finished cell, or an included folder does not exist.
+        ValueError: If two folders hold a cell of the same algorithm, env and seed (tag one of them).
     """
     out = Path(out)
-    records, left_out = read_records(out)
+    records, left_out, order, sources = _gather(out, include)
     if not records:
         raise FileNotFoundError(f"{out} holds no finished cell (cells/*/record.json)")
     rng = np.random.default_rng(seed)
-    names = display_names(_algo_order(out, records))
+    names = display_names(order)
     records = [{**r, "cell": {**r["cell"], "algo": names[r["cell"]["algo"]]}} for r in records]
     groups = _group(records)
     envs = list(dict.fromkeys(r["cell"]["env_id"] for r in sorted(records, key=_env_order)))
     algos = list(names.values())
-    lines = _header(out, records) + _left_out_note(out, left_out)
+    lines = _header(out, records) + _sources_note(sources) + _left_out_note(out, left_out)
     lines += [f"`{short}` is `{full}`." for full, short in names.items() if short != full] + [""]
     unequal = unequal_budgets(groups, envs, algos)
     lines += _checks(groups, envs, algos, unequal)
@@ -110,11 +121,80 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     return path
 
 
+def source(spec: str | Path) -> tuple[Path, str | None]:
+    """``(folder, tag)`` of an ``include`` entry of :func:`write_report`: ``DIR`` or ``TAG=DIR``.
+
+    Example:
+        >>> source("before=.")  # the folder of an older sweep, its algorithms tagged "(before)"
+        (PosixPath('.'), 'before')
+        >>> source(".")
+        (PosixPath('.'), None)
+
+    Raises:
+        FileNotFoundError: If the folder does not exist.
+        ValueError: If the tag is empty.
+    """
+    text = str(spec)
+    tag, folder = (None, text) if "=" not in text or Path(text).is_dir() else text.split("=", 1)
+    if tag is not None and not tag.strip():
+        raise ValueError(f"empty tag in {text!r}; give DIR or TAG=DIR")
+    if not Path(folder).is_dir():
+        raise FileNotFoundError(f"{folder}: no such sweep folder to include (give DIR or TAG=DIR)")
+    return Path(folder), tag
+
+
+def _gather(
+    out: Path, include: Sequence[str | Path]
+) -> tuple[list[dict[str, Any]], dict[Path, str], list[str], list[tuple[Path, str | None, int]]]:
+    """The records of ``out`` and of the included folders, their algorithms tagged.
+
+    Returns the records, the left-out ones, the algorithm order (each folder's sweep file order, folder by
+    folder) and ``(folder, tag, record count)`` per folder.
+    """
+    sources = [(out, None), *map(source, include)]
+    records: list[dict[str, Any]] = []
+    left_out: dict[Path, str] = {}
+    order: list[str] = []
+    holder: dict[tuple[str, str, int], Path] = {}
+    counts = []
+    for folder, tag in sources:
+        found, bad = read_records(folder)
+        left_out.update(bad)
+        name = (lambda a: a) if tag is None else (lambda a, t=tag: f"{a} ({t})")
+        for record in found:
+            cell = record["cell"]
+            key = (cell["env_id"], name(cell["algo"]), cell["seed"])
+            if key in holder:
+                raise ValueError(
+                    f"{holder[key]} and {folder} both hold {key[1]} on {key[0]}, seed {key[2]}; include "
+                    "one of them as TAG=DIR to tell the two apart"
+                )
+            holder[key] = folder
+            records.append({**record, "cell": {**cell, "algo": key[1]}})
+        order += [name(a) for a in _algo_order(folder, found) if name(a) not in order]
+        counts.append((folder, tag, len(found)))
+    return records, left_out, order, counts
+
+
+def _sources_note(sources: Sequence[tuple[Path, str | None, int]]) -> list[str]:
+    """Where the records come from, when folders other than the report's own joined."""
+    if len(sources) == 1:
+        return []
+    listed = [
+        f"- `{folder}`: {n} cells" + ("" if tag is None else f", algorithms tagged `({tag})`")
+        for folder, tag, n in sources
+    ]
+    return ["Records from several sweep folders:", "", *listed, ""]
+
+
 def _left_out_note(out: Path, left_out: Mapping[Path, str]) -> list[str]:
     """Name each record the report could not use, and why (``pbrl-bench run`` runs those cells again)."""
     if not left_out:
         return []
-    listed = [f"- `{path.relative_to(out)}`: {problem}" for path, problem in left_out.items()]
+    listed = [
+        f"- `{path.relative_to(out) if path.is_relative_to(out) else path}`: {problem}"
+        for path, problem in left_out.items()
+    ]
     return [f"Left out: {len(left_out)} record(s) that are not good records (a rerun runs them again):",
             "", *listed, ""]  # fmt: skip
 
@@ -272,14 +352,14 @@ def _count(values: Sequence[int | None]) -> str:
 
 
 def _header(out: Path, records: Sequence[Mapping[str, Any]]) -> list[str]:
-    plan = records[0]["plan"]
+    presets = ", ".join(f"`{p}`" for p in sorted({str(r["plan"]["preset"]) for r in records}))
     steps = sorted({r.get("total_steps", r["steps"]) for r in records})
     commits = sorted({str(r["environment"].get("git_commit"))[:10] for r in records})
     protocol = records[0]["protocol"]
     return [
         f"# Benchmark report: {out.name}",
         "",
-        f"{len(records)} finished cells. Preset `{plan['preset']}`, {', '.join(map(str, steps))} env steps "
+        f"{len(records)} finished cells. Preset {presets}, {', '.join(map(str, steps))} env steps "
         f"per run, evaluation every {protocol['eval_every']} steps over {protocol['eval_episodes']} "
         f"deterministic episodes on a separate env; the final score is the last evaluation. "
         f"Git commit(s): {', '.join(commits)}.",
@@ -396,7 +476,29 @@ def _improvement_table(
     if any(_UNEQUAL in line for line in lines[4:]):
         lines += ["", f"{_UNEQUAL} X and Y used budgets more than {BUDGET_TOLERANCE:.0%} apart on at least "
                   "one of these envs: not a comparison at equal feedback."]  # fmt: skip
-    return [*lines, "", *_uneven_seeds_note(groups, envs, pbrl)]
+    lines += ["", *_uneven_seeds_note(groups, envs, pbrl)]
+    return lines + _improvement_per_env(groups, envs, pbrl, rng, repetitions, unequal)
+
+
+def _improvement_per_env(
+    groups: Mapping, envs: Sequence[str], pbrl: Sequence[str], rng, repetitions: int, unequal: Mapping
+) -> list[str]:
+    """P(X > Y) on each env alone, for each pair once (P(Y > X) is 1 - P(X > Y)); only with several envs."""
+    rows = []
+    for env in envs if len(envs) > 1 else ():
+        for x, y in itertools.combinations(pbrl, 2):
+            if (env, x) not in groups or (env, y) not in groups:
+                continue
+            mx, my = _matrix(groups, [env], x, False), _matrix(groups, [env], y, False)
+            ci = probability_of_improvement_interval(mx, my, rng, repetitions)
+            mark = f" {_UNEQUAL}" if _differ(unequal, [env], x, y) else ""
+            rows.append(f"| {env} | {x} | {y} | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark} | "
+                        f"{len(groups[env, x])} / {len(groups[env, y])} |")  # fmt: skip
+    return _section(
+        "Probability of improvement per env, 95% intervals",
+        "Each pair once, in the report's algorithm order; P(Y > X) = 1 - P(X > Y).",
+        ["env", "X", "Y", "P(X > Y)", "runs X / Y"], rows,
+    )  # fmt: skip
 
 
 def _differ(unequal: Mapping[str, Mapping[str, float]], envs: Sequence[str], x: str, y: str) -> bool:

@@ -116,6 +116,52 @@ def test_the_paper_main_table_next_to_our_pooled_mistake_cells(report):
     assert paper.paper_average("rune", "Reacher") is None
 
 
+def test_probability_of_improvement_per_env(report):
+    _, text = report
+    # At mistake 0.3, pebble [400, 300, 450, 500] against rime [700, 500, 900, 600]: one tie of 16 pairs,
+    # so P(pebble > rime) = 0.5 / 16; at 0.1, pebble [750, 700, 800, 650] against rime [900, 850, 800,
+    # 950]: the 800s tie, every other pair loses: 0.5 / 16 too. Each pair once, in the report's order.
+    for teacher in ("mistake0.3", "mistake0.1"):
+        line = row(text, "Probability of improvement per env", f"| PbRL/Walker-walk-{teacher}-v0 |")
+        assert line.startswith(f"| PbRL/Walker-walk-{teacher}-v0 | pebble | rime | {0.5 / 16:.2f} [")
+        assert line.endswith("| 4 / 4 |")
+    assert "| rime | pebble |" not in text.split("## Probability of improvement per env")[1]
+
+
+def write_cells(folder: Path, algo: str, teacher: str, finals) -> None:
+    for seed, final in enumerate(finals):
+        cell = folder / "cells" / f"{algo}__{teacher}__seed{seed}"
+        cell.mkdir(parents=True)
+        write_json(cell / "record.json", fake_record(algo, teacher, float(teacher[7:]), seed, final))
+
+
+def test_a_report_joins_the_records_of_other_folders_tagged_or_as_they_are(tmp_path, capsys):
+    grid, reused, before = tmp_path / "grid", tmp_path / "reused", tmp_path / "before"
+    write_cells(grid, "rime", "mistake0.1", [900.0, 800.0])
+    write_cells(reused, "rime", "mistake0.3", [700.0, 500.0])  # a row run once, in its own folder
+    write_cells(before, "rime", "mistake0.3", [300.0, 100.0])  # the same cells from an older version
+    text = write_report(grid, repetitions=50, include=[reused, f"before={before}"]).read_text()
+    assert text.startswith("# Benchmark report: grid\n\n6 finished cells.")
+    assert f"- `{reused}`: 2 cells\n- `{before}`: 2 cells, algorithms tagged `(before)`" in text
+    assert row(text, "Final", "| env |") == "| env | rime | rime (before) |"
+    final = {t: row(text, "Final", f"| PbRL/Walker-walk-{t}") for t in ("mistake0.3", "mistake0.1")}
+    assert "| 600.0 ± 141.4 (n=2) | 200.0 ± 141.4 (n=2) |" in final["mistake0.3"]
+    assert "| 850.0 ± 70.7 (n=2) | – |" in final["mistake0.1"]
+    assert row(text, "Probability of improvement per env", "| PbRL/Walker-walk-mistake0.3-v0 |").startswith(
+        "| PbRL/Walker-walk-mistake0.3-v0 | rime | rime (before) | 1.00 ["
+    )
+    # Untagged, the older cells are the same cells as the reused ones: refused, naming both folders.
+    both = f"{reused} and {before} both hold rime on PbRL/Walker-walk-mistake0.3-v0, seed 0; include one of"
+    with pytest.raises(ValueError, match=both + " them as TAG=DIR"):
+        write_report(grid, include=[reused, before])
+    assert cli.main(["report", str(grid), "--with", str(tmp_path / "nowhere")]) == 2
+    assert "nowhere: no such sweep folder to include (give DIR or TAG=DIR)" in capsys.readouterr().err
+    assert cli.main(["report", str(grid), "--with", f"={before}"]) == 2
+    assert f"empty tag in '={before}'; give DIR or TAG=DIR" in capsys.readouterr().err
+    assert cli.main(["report", str(grid), "--with", str(reused), "--with", f"old={before}"]) == 0
+    assert "| rime | rime (old) |" in (grid / "report.md").read_text()
+
+
 def test_figures_are_written(report):
     out, _ = report
     for name in ("curves.png", "final_vs_error_rate.png"):
