@@ -1,0 +1,28 @@
+"""benchmarks/same_cells.py: what it counts as the same cell (every value but the timings)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "same_cells.py"
+spec = importlib.util.spec_from_file_location("same_cells", SCRIPT)
+same_cells = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(same_cells)
+
+
+def test_timings_are_left_out_and_every_other_value_is_compared():
+    sessions = [{"session": 1, "reward_seconds": 3, "tau_lower": 0.8}, {"session": 2, "steps_per_second": 4}]
+    record = {"final": 749.2, "seconds": {"total": 2580.0}, "diagnostics": {"sessions": sessions}}
+    assert same_cells.without_timing(record) == {
+        "final": 749.2, "diagnostics": {"sessions": [{"session": 1, "tau_lower": 0.8}, {"session": 2}]}
+    }
+    other = {**record, "seconds": {"total": 2999.0}}  # another run's wall-clock only
+    assert same_cells.differences(same_cells.without_timing(record), same_cells.without_timing(other)) == []
+    changed = {"final": 749.2, "diagnostics": {"sessions": [{"session": 1, "tau_lower": 0.81}, {}]}, "new": 1}
+    assert same_cells.differences(same_cells.without_timing(record), changed) == [
+        "/diagnostics/sessions[0]/tau_lower: 0.8 != 0.81",
+        "/diagnostics/sessions[1]/session: only at the first commit",
+        "/new: only at the second commit",
+    ]
+    assert same_cells.differences([1, 2], [1, 2, 3]) == [": [1, 2] != [1, 2, 3]"]
