@@ -14,6 +14,8 @@ What it holds:
 - the denoising diagnostics of the algorithms that report them (mean over sessions and seeds);
 - the last session's lower threshold ``tau_lower`` of every cell that reports one, next to the paper's
   convergence value (0.972 on Walker);
+- the flips of the first feedback session, where the reward model is still the warm-started one, against
+  the later sessions' (labels flipped, net labels corrected);
 - where a cell's wall-clock goes: minutes per cell, the runner's evaluation, and the parts an algorithm
   reports in ``diagnostics()["seconds"]`` (rime_agent: SAC updates, reward training, env steps, queries, ...);
 - the paper's numbers next to ours for the cells it reports, with the difference in scale spelled out;
@@ -107,6 +109,7 @@ def write_report(
     lines += _improvement_table(groups, envs, algos, rng, repetitions, unequal)
     lines += _diagnostics_table(groups, envs, algos)
     lines += _threshold_table(groups, envs, algos)
+    lines += _first_session_flips_table(groups, envs, algos)
     lines += _timing_table(groups, envs, algos)
     lines += _paper_table(groups)
     lines += _paper_average_table(groups)
@@ -580,6 +583,55 @@ def _threshold_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str])
         "Per seed (in seed order) and their median; the paper's convergence value is from its "
         "fixed-lower-bound comparison (0.972 Walker, 0.711 Button Press).",
         ["env", "algo", "median", "per seed", "paper"], rows,
+    )  # fmt: skip
+
+
+def session_flips(session: Mapping[str, Any]) -> tuple[float, float] | None:
+    """``(labels flipped, net labels corrected)`` of one session's diagnostics; ``None`` if it has none.
+
+    A flip of a wrong label corrects it, a flip of a right one makes it wrong: the net is
+    ``flipped * (2 * flip_accuracy - 1)``.
+
+    Example:
+        >>> session_flips({"labels": 100, "flipped_frac": 0.21, "flip_accuracy": 2 / 3})
+        (21.0, 7.0)
+        >>> session_flips({"labels": 100, "flipped_frac": 0.0, "flip_accuracy": None})
+        (0.0, 0.0)
+    """
+    labels, share = session.get("labels"), session.get("flipped_frac")
+    if not isinstance(labels, int | float) or not isinstance(share, int | float):
+        return None
+    flipped = round(float(labels) * float(share), 6)
+    accuracy = session.get("flip_accuracy")
+    if not flipped or not isinstance(accuracy, int | float):
+        return flipped, 0.0
+    return flipped, round(flipped * (2 * float(accuracy) - 1), 6)
+
+
+def _first_session_flips_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
+    """Flips of the first session (the warm-started reward model) against the later ones, per cell mean."""
+    rows = []
+    for env in envs:
+        for algo in algos:
+            first, later = [], []
+            for record in groups.get((env, algo), []):
+                flips = [session_flips(s) for s in (record.get("diagnostics") or {}).get("sessions", [])]
+                if not flips or flips[0] is None:
+                    continue
+                first.append(flips[0])
+                rest = [f for f in flips[1:] if f is not None]
+                later += [tuple(np.mean(rest, axis=0))] if rest else []
+            if not first:
+                continue
+            cells = [f"{np.mean([f[i] for f in part]):.1f}" if part else "–" for part in (first, later)
+                     for i in (0, 1)]  # fmt: skip
+            rows.append(f"| {env} | {algo} | {len(first)} | " + " | ".join(cells) + " |")
+    return _section(
+        "Flips of the first feedback session (the warm-started reward model)",
+        "Labels flipped and net labels corrected (flips of wrong labels minus flips of right ones, from the "
+        "env's evaluation-only `feedback_log()`), mean over cells; later sessions: the mean per session.",
+        ["env", "algo", "cells", "session 1 flipped", "session 1 net corrected", "later flipped",
+         "later net corrected"], rows,
     )  # fmt: skip
 
 

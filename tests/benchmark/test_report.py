@@ -162,6 +162,26 @@ def test_a_report_joins_the_records_of_other_folders_tagged_or_as_they_are(tmp_p
     assert "| rime | rime (old) |" in (grid / "report.md").read_text()
 
 
+def test_the_first_sessions_flips_against_the_later_ones(tmp_path):
+    sessions = [
+        [{"labels": 100, "flipped_frac": 0.1, "flip_accuracy": 0.5},  # 10 flips, 5 right: net 0
+         {"labels": 200, "flipped_frac": 0.05, "flip_accuracy": 0.8},  # 10 flips, net 6
+         {"labels": 300, "flipped_frac": 0.0, "flip_accuracy": None}],  # none
+        [{"labels": 100, "flipped_frac": 0.21, "flip_accuracy": 2 / 3},  # 21 flips, net 7
+         {"labels": 200, "flipped_frac": 0.1, "flip_accuracy": 0.75}],  # 20 flips, net 10
+    ]  # fmt: skip
+    for seed, runs in enumerate(sessions):
+        record = fake_record("rime", "mistake0.3", 0.3, seed, 500.0) | {"diagnostics": {"sessions": runs}}
+        folder = tmp_path / "cells" / f"rime__mistake0.3__seed{seed}"
+        folder.mkdir(parents=True)
+        write_json(folder / "record.json", record)
+    text = write_report(tmp_path, repetitions=50).read_text()
+    # Session 1: (10 + 21) / 2 flipped, (0 + 7) / 2 net; later, per session: seed 0 (10 + 0) / 2 flipped,
+    # (6 + 0) / 2 net; seed 1 20 and 10; their means 12.5 and 6.5.
+    line = row(text, "Flips of the first feedback session", "| PbRL/Walker-walk-mistake0.3-v0 |")
+    assert line == "| PbRL/Walker-walk-mistake0.3-v0 | rime | 2 | 15.5 | 3.5 | 12.5 | 6.5 |"
+
+
 def test_figures_are_written(report):
     out, _ = report
     for name in ("curves.png", "final_vs_error_rate.png"):
