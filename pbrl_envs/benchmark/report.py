@@ -621,7 +621,7 @@ def _first_session_flips_table(groups: Mapping, envs: Sequence[str], algos: Sequ
                 first.append(flips[0])
                 rest = [f for f in flips[1:] if f is not None]
                 later += [tuple(np.mean(rest, axis=0))] if rest else []
-            if not first:
+            if not any(f[0] for f in first + later):  # an algorithm that never flips
                 continue
             cells = [f"{np.mean([f[i] for f in part]):.1f}" if part else "–" for part in (first, later)
                      for i in (0, 1)]  # fmt: skip
@@ -629,7 +629,8 @@ def _first_session_flips_table(groups: Mapping, envs: Sequence[str], algos: Sequ
     return _section(
         "Flips of the first feedback session (the warm-started reward model)",
         "Labels flipped and net labels corrected (flips of wrong labels minus flips of right ones, from the "
-        "env's evaluation-only `feedback_log()`), mean over cells; later sessions: the mean per session.",
+        "env's evaluation-only `feedback_log()`), mean over cells; later sessions: the mean per session. "
+        "Algorithms that never flip are left out.",
         ["env", "algo", "cells", "session 1 flipped", "session 1 net corrected", "later flipped",
          "later net corrected"], rows,
     )  # fmt: skip

@@ -175,7 +175,12 @@ def test_the_first_sessions_flips_against_the_later_ones(tmp_path):
         folder = tmp_path / "cells" / f"rime__mistake0.3__seed{seed}"
         folder.mkdir(parents=True)
         write_json(folder / "record.json", record)
+    never = fake_record("pebble", "mistake0.3", 0.3, 0, 400.0)
+    never["diagnostics"] = {"sessions": [{"labels": 100, "flipped_frac": 0.0, "flip_accuracy": None}] * 2}
+    (tmp_path / "cells" / "pebble__mistake0.3__seed0").mkdir()
+    write_json(tmp_path / "cells" / "pebble__mistake0.3__seed0" / "record.json", never)
     text = write_report(tmp_path, repetitions=50).read_text()
+    assert "| pebble |" not in text.split("## Flips of the first")[1].split("\n## ")[0]  # it never flips
     # Session 1: (10 + 21) / 2 flipped, (0 + 7) / 2 net; later, per session: seed 0 (10 + 0) / 2 flipped,
     # (6 + 0) / 2 net; seed 1 20 and 10; their means 12.5 and 6.5.
     line = row(text, "Flips of the first feedback session", "| PbRL/Walker-walk-mistake0.3-v0 |")
