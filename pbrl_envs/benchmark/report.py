@@ -517,11 +517,7 @@ def _diagnostics_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str
     rows = []
     for env in envs:
         for algo in algos:
-            sessions = [
-                s
-                for r in groups.get((env, algo), [])
-                for s in (r.get("diagnostics") or {}).get("sessions", [])
-            ]
+            sessions = [s for r in groups.get((env, algo), []) for s in sessions_of(r)]
             if not sessions:
                 continue
             means = [
@@ -551,6 +547,11 @@ def _mean_or_dash(values: Sequence[float], form: str) -> str:
     return form.format(np.mean(values)) if values else "–"
 
 
+def sessions_of(record: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The per-session diagnostics of a record (none for an algorithm that reports none)."""
+    return list((record.get("diagnostics") or {}).get("sessions", []))
+
+
 def last_tau_lower(record: Mapping[str, Any]) -> float | None:
     """The ``tau_lower`` of the last feedback session of a record that reports one (else ``None``).
 
@@ -560,8 +561,7 @@ def last_tau_lower(record: Mapping[str, Any]) -> float | None:
         >>> last_tau_lower({"diagnostics": {"sessions": [{"tau_lower": None}]}}) is None
         True
     """
-    sessions = (record.get("diagnostics") or {}).get("sessions", [])
-    values = [s["tau_lower"] for s in sessions if isinstance(s.get("tau_lower"), (int, float))]
+    values = [s["tau_lower"] for s in sessions_of(record) if isinstance(s.get("tau_lower"), (int, float))]
     return float(values[-1]) if values else None
 
 
@@ -615,7 +615,7 @@ def _first_session_flips_table(groups: Mapping, envs: Sequence[str], algos: Sequ
         for algo in algos:
             first, later = [], []
             for record in groups.get((env, algo), []):
-                flips = [session_flips(s) for s in (record.get("diagnostics") or {}).get("sessions", [])]
+                flips = [session_flips(s) for s in sessions_of(record)]
                 if not flips or flips[0] is None:
                     continue
                 first.append(flips[0])
