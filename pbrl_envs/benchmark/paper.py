@@ -9,9 +9,12 @@ batch 1024 / 512, 1M env steps (500k for Walker and Cheetah in the official conf
 Example:
     >>> from pbrl_envs.benchmark.paper import paper_result
     >>> paper_result("rime", "Walker-walk", "mistake0.3")
-    PaperResult(mean=741.0, std=139.0, runs=5, table='the component-analysis table')
-    >>> paper_average("surf", "Walker-walk")
-    PaperResult(mean=211.28, std=195.25, runs=10, table='the main table (mean over 5 error rates)')
+    PaperResult(mean=741.0, std=139.0, runs=5, table='the component-analysis table', labels=None)
+    >>> surf = paper_average("surf", "Walker-walk")
+    >>> surf.mean, surf.std, surf.runs, surf.table
+    (211.28, 195.25, 10, 'the main table (mean over 5 error rates)')
+    >>> paper_result("pebble", "Hammer", "mistake0.2").labels  # the trade-off table's 20,000, half the budget
+    20000
     >>> TAU_LOWER_CONVERGED["Walker-walk"]
     0.972
 """
@@ -23,12 +26,17 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class PaperResult:
-    """One reported cell: mean and std of the final metric over ``runs`` runs, and where it is printed."""
+    """One reported cell: mean and std of the final metric over ``runs`` runs, and where it is printed.
+
+    ``labels`` is the feedback the paper's runs used where the table states it (its trade-off tables),
+    else ``None`` (the feedback-amount table's budget for the task and error rate).
+    """
 
     mean: float
     std: float
     runs: int
     table: str
+    labels: int | None = None
 
 
 _COMPONENTS = "the component-analysis table"
@@ -66,6 +74,30 @@ for _task, _values in (
     _add(_ROBUST, 5, _task, "mistake0.3", {n: _values[2 * i : 2 * i + 2] for i, n in enumerate(_names)})
 _add(_ROBUST, 5, "Quadruped-walk", "mistake0.3", {"pebble": (125, 38), "rime": (301, 184)})
 _add(_ROBUST, 5, "Hammer", "mistake0.3", {"pebble": (8.6, 4.8), "rime": (58.5, 42.0)})
+
+# The trade-off tables (RIME's in the ablation section, PEBBLE's in the appendix), 5 runs, at a stated
+# feedback volume: N, the feedback-amount table's smaller budget, and 2N, its budget for error rates >= 0.2.
+# They fill the cells no other table has. Where they repeat one (Walker and Button-press at 0.3, 2N), the
+# numbers agree. One does not: the robust-methods table's PEBBLE on Quadruped at 0.3 (125 +- 38) is the
+# trade-off tables' N number (2000 labels), while its RIME (301 +- 184) is the 2N one; the protocol's budget
+# there is 4000 (2N), so PEBBLE's 2N number (165 +- 35) is the one set next to ours.
+_VOLUME = "the feedback-volume trade-off table"
+_ERROR = "the error-rate trade-off table"
+for _task, _eps, _labels, _rime, _pebble in (
+    ("Walker-walk", "0.2", 1000, (894, 80), (656, 158)),
+    ("Quadruped-walk", "0.2", 4000, (477, 152), (212, 47)),
+    ("Quadruped-walk", "0.3", 4000, (301, 184), (165, 35)),
+    ("Button-press", "0.2", 20000, (93.4, 13.6), (26.2, 35.7)),
+):
+    for _algo, _v in (("rime", _rime), ("pebble", _pebble)):
+        _TABLE[(_algo, _task, f"mistake{_eps}")] = PaperResult(*map(float, _v), 5, _VOLUME, _labels)
+for _task, _eps, _labels, _rime, _pebble in (
+    ("Quadruped-walk", "0.1", 2000, (484, 166), (292, 166)),
+    ("Hammer", "0.1", 20000, (46.5, 43.9), (36.6, 41.4)),
+    ("Hammer", "0.2", 20000, (41.2, 48.0), (20.0, 17.8)),  # half the protocol's 40000: none at 40000
+):
+    for _algo, _v in (("rime", _rime), ("pebble", _pebble)):
+        _TABLE[(_algo, _task, f"mistake{_eps}")] = PaperResult(*map(float, _v), 5, _ERROR, _labels)
 
 # Other teachers, 5 runs: (oracle, equal, skip, myopic) per algorithm. The paper's myopic gamma is 0.9.
 for _task, _rows in (

@@ -694,7 +694,8 @@ def _paper_table(groups: Mapping) -> list[str]:
         mean, std = mean_and_std(np.array([r["final"] for r in runs]))
         ours = (f"{mean:.1f} ± {std:.1f} ({len(runs)} seeds, preset {runs[0]['plan']['preset']}, "
                 f"{runs[0]['steps']:,} steps)")  # fmt: skip
-        paper = f"{found.mean:g} ± {found.std:g} ({found.runs} runs, {found.table})"
+        volume = "" if found.labels is None else f", {found.labels:,} labels"
+        paper = f"{found.mean:g} ± {found.std:g} ({found.runs} runs, {found.table}{volume})"
         rows.append(f"| {env} | {algo} | {ours} | {paper} |")
     runs = [r for (_, algo), rs in groups.items() for r in rs if paper_result(algo, r["task"], r["teacher"])]
     return _section(

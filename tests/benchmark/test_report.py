@@ -187,6 +187,23 @@ def test_the_first_sessions_flips_against_the_later_ones(tmp_path):
     assert line == "| PbRL/Walker-walk-mistake0.3-v0 | rime | 2 | 15.5 | 3.5 | 12.5 | 6.5 |"
 
 
+def test_the_paper_cells_of_the_trade_off_tables_say_their_feedback_volume(tmp_path):
+    for algo, final in (("rime", 30.0), ("pebble", 10.0)):
+        record = fake_record(algo, "mistake0.2", 0.2, 0, final)
+        record.update(task="Hammer", suite="metaworld", metric="success_rate", episode_length=500)
+        record["cell"]["env_id"] = "PbRL/Hammer-mistake0.2-v0"
+        (tmp_path / "cells" / f"{algo}__hammer__seed0").mkdir(parents=True)
+        write_json(tmp_path / "cells" / f"{algo}__hammer__seed0" / "record.json", record)
+    text = write_report(tmp_path, repetitions=50).read_text()
+    line = row(text, "Next to the paper", "| PbRL/Hammer-mistake0.2-v0 | rime |")
+    assert line.endswith("| 41.2 ± 48 (5 runs, the error-rate trade-off table, 20,000 labels) |")
+    # Quadruped at 0.3: PEBBLE's number at the protocol's 4000 labels (2N), not the robust-methods table's 125
+    assert paper.paper_result("pebble", "Quadruped-walk", "mistake0.3") == paper.PaperResult(
+        165.0, 35.0, 5, "the feedback-volume trade-off table", 4000
+    )
+    assert paper.paper_result("rime", "Walker-walk", "mistake0.3").mean == 741.0  # not the N table's 493
+
+
 def test_figures_are_written(report):
     out, _ = report
     for name in ("curves.png", "final_vs_error_rate.png"):
