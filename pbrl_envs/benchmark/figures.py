@@ -6,6 +6,7 @@ Both take the report's records grouped by ``(env id, algo)`` and write a PNG (ma
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,31 +38,73 @@ def _colours(algos: Sequence[str]) -> dict[str, Any]:
     return {a: cmap(i % 10) for i, a in enumerate(algos)}
 
 
+@dataclass(frozen=True)
+class Curve:
+    """One line of a learning-curve panel: mean and std over seeds at each evaluation step.
+
+    ``steps``, ``mean`` and ``std`` have shape ``(evaluations,)``.
+    """
+
+    algo: str
+    label: str
+    steps: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    pbrl: bool
+
+
+def curve_panels(groups: Groups) -> dict[tuple[str, str], list[Curve]]:
+    """The lines of each ``(task, teacher)`` panel of :func:`plot_curves`.
+
+    A run on the true reward (``sac``, the upper bound) is drawn in every panel of its task that has PbRL
+    runs, as in the paper's figures, cut to their last step (its teacher does not matter: it never asks
+    one); in its own panel only where its task has no PbRL runs.
+    """
+    panels: dict[tuple[str, str], list[Curve]] = {}
+    upper: list[tuple[tuple[str, str], Curve]] = []
+    for (_, algo), runs in groups.items():
+        r0 = runs[0]
+        steps = np.array([p["step"] for p in r0["curve"]])
+        values = np.array([[p["value"] for p in r["curve"]] for r in runs if len(r["curve"]) == len(steps)])
+        std = values.std(axis=0, ddof=1) if len(values) > 1 else np.zeros(len(steps))  # as the tables
+        curve = Curve(algo, _name(algo, runs), steps, values.mean(axis=0), std, bool(r0["pbrl"]))
+        if curve.pbrl:
+            panels.setdefault((r0["task"], r0["teacher"]), []).append(curve)
+        else:
+            upper.append(((r0["task"], r0["teacher"]), curve))
+    ends = {key: max(int(c.steps.max()) for c in curves) for key, curves in panels.items()}
+    for own, curve in upper:
+        for key in [key for key in ends if key[0] == own[0]] or [own]:
+            keep = curve.steps <= ends.get(key, curve.steps.max())
+            if curve.algo not in [c.algo for c in panels.get(key, [])]:
+                cut = replace(curve, steps=curve.steps[keep], mean=curve.mean[keep], std=curve.std[keep])
+                panels.setdefault(key, []).append(cut)
+    return panels
+
+
 def plot_curves(groups: Groups, path: Path) -> None:
-    """Mean ± std of the evaluation curve over seeds: a row per task, a column per teacher."""
+    """Mean ± std of the evaluation curve over seeds: a row per task, a column per teacher.
+
+    What each panel holds is :func:`curve_panels`'s.
+    """
     plt = _pyplot()
     first = {env: runs[0] for (env, _), runs in groups.items()}
     tasks = list(dict.fromkeys(r["task"] for r in first.values()))
     teachers = sorted({r["teacher"] for r in first.values()}, key=lambda t: (_eps(first, t), t))
-    algos = list(dict.fromkeys(a for _, a in groups))
-    colours = _colours(algos)
+    colours = _colours(list(dict.fromkeys(a for _, a in groups)))
+    metrics = {r["task"]: r["metric"] for r in first.values()}
     fig, axes = plt.subplots(
         len(tasks), len(teachers), figsize=(3.6 * len(teachers), 2.8 * len(tasks)), squeeze=False
     )
-    for (_, algo), runs in groups.items():
-        r0 = runs[0]
-        ax = axes[tasks.index(r0["task"]), teachers.index(r0["teacher"])]
-        steps = np.array([p["step"] for p in r0["curve"]])
-        curves = [[p["value"] for p in r["curve"]] for r in runs if len(r["curve"]) == len(steps)]
-        values = np.array(curves, dtype=float)
-        mean = values.mean(axis=0)
-        std = values.std(axis=0, ddof=1) if len(values) > 1 else np.zeros_like(mean)  # as the tables
-        style = "--" if not r0["pbrl"] else "-"
-        ax.plot(steps, mean, style, color=colours[algo], label=_name(algo, runs))
-        ax.fill_between(steps, mean - std, mean + std, color=colours[algo], alpha=0.15)
-        ax.set_title(f"{r0['task']}, {r0['teacher']}", fontsize=9)
+    for (task, teacher), curves in curve_panels(groups).items():
+        ax = axes[tasks.index(task), teachers.index(teacher)]
+        for c in curves:
+            ax.plot(c.steps, c.mean, "-" if c.pbrl else "--", color=colours[c.algo], label=c.label)
+            ax.fill_between(c.steps, c.mean - c.std, c.mean + c.std, color=colours[c.algo], alpha=0.15)
+        ax.set_title(f"{task}, {teacher}", fontsize=9)
         ax.set_xlabel("env steps", fontsize=8)
-        ax.set_ylabel("success rate (%)" if is_success_metric(r0["metric"]) else "episode return", fontsize=8)
+        metric = "success rate (%)" if is_success_metric(metrics[task]) else "episode return"
+        ax.set_ylabel(metric, fontsize=8)
         ax.grid(alpha=0.3)
     for ax in axes.flat:
         if not ax.lines:

@@ -204,6 +204,38 @@ def test_the_paper_cells_of_the_trade_off_tables_say_their_feedback_volume(tmp_p
     assert paper.paper_result("rime", "Walker-walk", "mistake0.3").mean == 741.0  # not the N table's 493
 
 
+def test_the_true_reward_upper_bound_is_drawn_in_every_panel_of_its_task():
+    from pbrl_envs.benchmark.figures import curve_panels
+
+    groups = {}
+    for teacher in ("mistake0.1", "mistake0.3"):
+        for algo in ("rime", "pebble"):
+            runs = [fake_record(algo, teacher, float(teacher[7:]), s, 500.0 + 100 * s) for s in range(2)]
+            groups[(runs[0]["cell"]["env_id"], algo)] = runs
+    sac = []
+    for seed, final in enumerate((900.0, 960.0)):  # 2000 steps, on the oracle id
+        record = fake_record("sac", "oracle", 0.0, seed, final, pbrl=False)
+        record["curve"] = [{"step": 0, "value": 0.0}, {"step": 1000, "value": final - 100}, {"step": 2000,
+                           "value": final}]  # fmt: skip
+        sac.append(record)
+    groups[("PbRL/Walker-walk-oracle-v0", "sac")] = sac
+    hammer = {**fake_record("sac", "mistake0.2", 0.2, 0, 40.0, pbrl=False), "task": "Hammer"}
+    groups[("PbRL/Hammer-mistake0.2-v0", "sac")] = [hammer]
+    panels = curve_panels(groups)
+    # Walker's sac sits in both PbRL panels, cut to their 1000 steps: the mean of 800 and 860 there; no
+    # panel of its own. Hammer's has no PbRL runs beside it: its own panel, whole.
+    walker = [("Walker-walk", "mistake0.1"), ("Walker-walk", "mistake0.3")]
+    assert sorted(panels) == [("Hammer", "mistake0.2"), *walker]
+    for teacher in ("mistake0.1", "mistake0.3"):
+        curves = {c.algo: c for c in panels["Walker-walk", teacher]}
+        assert list(curves) == ["rime", "pebble", "sac"] and not curves["sac"].pbrl
+        assert curves["sac"].steps.tolist() == [0, 1000] and curves["sac"].mean.tolist() == [0.0, 830.0]
+        assert curves["sac"].std[1] == pytest.approx(np.std([800, 860], ddof=1))
+        assert curves["rime"].mean.tolist() == [0.0, 550.0] and curves["rime"].label == "rime"
+    (upper,) = panels["Hammer", "mistake0.2"]
+    assert upper.steps.tolist() == [0, 1000] and upper.label == "sac (true reward, not PbRL)"
+
+
 def test_figures_are_written(report):
     out, _ = report
     for name in ("curves.png", "final_vs_error_rate.png"):
