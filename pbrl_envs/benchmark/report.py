@@ -18,6 +18,8 @@ What it holds:
   the later sessions' (labels flipped, net labels corrected);
 - where a cell's wall-clock goes: minutes per cell, the runner's evaluation, and the parts an algorithm
   reports in ``diagnostics()["seconds"]`` (rime_agent: SAC updates, reward training, env steps, queries, ...);
+- each PbRL algorithm's final score as a share of the true-reward upper bound (``sac``) of its task at
+  the same step;
 - the paper's numbers next to ours for the cells it reports, with the difference in scale spelled out;
 - ``curves.png`` (a row per task, a column per teacher, laid out like the paper's figures) and
   ``final_vs_error_rate.png``.
@@ -111,6 +113,7 @@ def write_report(
     lines += _threshold_table(groups, envs, algos)
     lines += _first_session_flips_table(groups, envs, algos)
     lines += _timing_table(groups, envs, algos)
+    lines += _upper_bound_table(groups, envs, algos)
     lines += _paper_table(groups)
     lines += _paper_average_table(groups)
     from pbrl_envs.benchmark.figures import plot_curves, plot_final_vs_error_rate
@@ -683,6 +686,47 @@ def _share(record: Mapping[str, Any], name: str) -> float | None:
     if name == "other":
         return max(0.0, total - sum(parts.values())) / total
     return parts.get(name, 0.0) / total
+
+
+def value_at(record: Mapping[str, Any], step: int) -> float | None:
+    """A record's evaluation at ``step`` (its last one at or before it), or ``None`` if it has none.
+
+    Example:
+        >>> value_at({"curve": [{"step": 0, "value": 1.0}, {"step": 10, "value": 5.0}]}, 12)
+        5.0
+    """
+    before = [p["value"] for p in record["curve"] if p["step"] <= step]
+    return float(before[-1]) if before else None
+
+
+def _upper_bound_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> list[str]:
+    """Each PbRL cell group's final score as a share of its task's true-reward runs at the same step."""
+    upper = {}  # task -> (algo, runs) of the first algorithm that trains on the true reward
+    for (_, algo), runs in groups.items():
+        if not runs[0]["pbrl"]:
+            upper.setdefault(runs[0]["task"], (algo, runs))
+    rows = []
+    for env in envs:
+        for algo in algos:
+            runs = groups.get((env, algo), [])
+            if not runs or not runs[0]["pbrl"] or runs[0]["task"] not in upper:
+                continue
+            name, bound = upper[runs[0]["task"]]
+            step = max(p["step"] for p in runs[0]["curve"])
+            values = [v for v in (value_at(r, step) for r in bound) if v is not None]
+            if not values:
+                continue
+            ours, (mean, std) = float(np.mean([r["final"] for r in runs])), mean_and_std(np.array(values))
+            share = f"{ours / mean:.0%}" if mean > 0 else "–"
+            rows.append(f"| {env} | {algo} | {ours:.1f} | {name} {mean:.1f} ± {std:.1f} (n={len(values)}) at "
+                        f"{step:,} | {share} |")  # fmt: skip
+    return _section(
+        "Against the upper bound: the true reward at the same step",
+        "Each PbRL algorithm's final score (mean over seeds) as a share of its task's true-reward runs "
+        "(`sac`: the same agent on the hidden reward, any teacher id of the task) evaluated at the PbRL "
+        "runs' last step (a longer true-reward run is read off its curve there).",
+        ["env", "algo", "final", "upper bound", "share"], rows,
+    )  # fmt: skip
 
 
 def _paper_table(groups: Mapping) -> list[str]:

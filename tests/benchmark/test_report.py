@@ -236,6 +236,18 @@ def test_the_true_reward_upper_bound_is_drawn_in_every_panel_of_its_task():
     assert upper.steps.tolist() == [0, 1000] and upper.label == "sac (true reward, not PbRL)"
 
 
+def test_each_pbrl_cell_against_its_tasks_true_reward_upper_bound(report):
+    _, text = report
+    # sac ran at mistake 0.1 only; it is the upper bound of every Walker-walk env: 955 at step 1000.
+    # rime at 0.3: 675 / 955 = 70.7%; pebble at 0.1: 725 / 955 = 75.9%.
+    line = row(text, "Against the upper bound", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
+    assert line == "| PbRL/Walker-walk-mistake0.3-v0 | rime | 675.0 | sac 955.0 ± 12.9 (n=4) at 1,000 | 71% |"
+    assert row(text, "Against the upper bound", "| PbRL/Walker-walk-mistake0.1-v0 | pebble |").endswith(
+        "| 725.0 | sac 955.0 ± 12.9 (n=4) at 1,000 | 76% |"
+    )
+    assert "| sac |" not in text.split("## Against the upper bound")[1].split("\n## ")[0]
+
+
 def test_figures_are_written(report):
     out, _ = report
     for name in ("curves.png", "final_vs_error_rate.png"):
