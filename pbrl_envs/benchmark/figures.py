@@ -103,6 +103,7 @@ def plot_curves(groups: Groups, path: Path) -> None:
             ax.fill_between(c.steps, c.mean - c.std, c.mean + c.std, color=colours[c.algo], alpha=0.15)
         ax.set_title(f"{task}, {teacher}", fontsize=9)
         ax.set_xlabel("env steps", fontsize=8)
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if x else "0")  # no run-together ticks
         metric = "success rate (%)" if is_success_metric(metrics[task]) else "episode return"
         ax.set_ylabel(metric, fontsize=8)
         ax.grid(alpha=0.3)
