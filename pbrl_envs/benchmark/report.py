@@ -10,7 +10,8 @@ What it holds:
 - IQM with a 95% stratified-bootstrap interval, per env and, where every env's metric has a known scale
   (DMControl returns / episode length, success rates / 100), aggregated over the envs;
 - the probability of improvement between every pair of PbRL algorithms, with its interval (rliable's
-  definitions, :mod:`pbrl_envs.benchmark.stats`);
+  definitions, :mod:`pbrl_envs.benchmark.stats`), over the envs both ran, each env with all its runs
+  whatever the other envs' seed counts, and per env;
 - the denoising diagnostics of the algorithms that report them (mean over sessions and seeds);
 - the last session's lower threshold ``tau_lower`` of every cell that reports one, next to the paper's
   convergence value (0.972 on Walker);
@@ -48,7 +49,7 @@ from pbrl_envs.benchmark.paper import (
 from pbrl_envs.benchmark.stats import (
     iqm,
     mean_and_std,
-    probability_of_improvement_interval,
+    probability_of_improvement_per_task_interval,
     stratified_bootstrap,
 )
 from pbrl_envs.benchmark.sweep import read_records
@@ -470,20 +471,27 @@ def _improvement_table(
     if len(pbrl) < 2:
         return []
     lines = ["## Probability of improvement P(X > Y), over the envs both ran, 95% intervals", "",
+             "Per env, the chance a run of X beats one of Y (ties count half), averaged over the envs; every "
+             "run of each env counts (envs with different seed counts keep them all).", "",
              "| X | Y | P(X > Y) | envs |", "|---|---|---|---|"]  # fmt: skip
     for x, y in itertools.permutations(pbrl, 2):
         shared = [e for e in envs if (e, x) in groups and (e, y) in groups]
         if not shared:
             continue
-        mx, my = _matrix(groups, shared, x, False), _matrix(groups, shared, y, False)
-        ci = probability_of_improvement_interval(mx, my, rng, repetitions)
+        ci = probability_of_improvement_per_task_interval(
+            _finals(groups, shared, x), _finals(groups, shared, y), rng, repetitions
+        )
         mark = f" {_UNEQUAL}" if _differ(unequal, shared, x, y) else ""
         lines.append(f"| {x} | {y} | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark} | {len(shared)} |")
     if any(_UNEQUAL in line for line in lines[4:]):
         lines += ["", f"{_UNEQUAL} X and Y used budgets more than {BUDGET_TOLERANCE:.0%} apart on at least "
                   "one of these envs: not a comparison at equal feedback."]  # fmt: skip
-    lines += ["", *_uneven_seeds_note(groups, envs, pbrl)]
-    return lines + _improvement_per_env(groups, envs, pbrl, rng, repetitions, unequal)
+    return [*lines, ""] + _improvement_per_env(groups, envs, pbrl, rng, repetitions, unequal)
+
+
+def _finals(groups: Mapping, envs: Sequence[str], algo: str) -> list[np.ndarray]:
+    """Every run's final score of ``algo``, one array per env (each env at its own seed count)."""
+    return [np.array([r["final"] for r in groups[env, algo]]) for env in envs]
 
 
 def _improvement_per_env(
@@ -495,8 +503,9 @@ def _improvement_per_env(
         for x, y in itertools.combinations(pbrl, 2):
             if (env, x) not in groups or (env, y) not in groups:
                 continue
-            mx, my = _matrix(groups, [env], x, False), _matrix(groups, [env], y, False)
-            ci = probability_of_improvement_interval(mx, my, rng, repetitions)
+            ci = probability_of_improvement_per_task_interval(
+                _finals(groups, [env], x), _finals(groups, [env], y), rng, repetitions
+            )
             mark = f" {_UNEQUAL}" if _differ(unequal, [env], x, y) else ""
             rows.append(f"| {env} | {x} | {y} | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark} | "
                         f"{len(groups[env, x])} / {len(groups[env, y])} |")  # fmt: skip

@@ -13,7 +13,7 @@ probability of improvement equal rliable's ``metrics.aggregate_iqm`` and
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,10 +57,25 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     x, y = _scores(x), _scores(y)
     if x.shape[1] != y.shape[1]:
         raise ValueError(f"x has {x.shape[1]} tasks and y has {y.shape[1]}: they must match")
-    per_task = [
-        np.mean((x[:, t, None] > y[None, :, t]) + 0.5 * (x[:, t, None] == y[None, :, t]))
-        for t in range(x.shape[1])
-    ]
+    return probability_of_improvement_per_task(list(x.T), list(y.T))
+
+
+def probability_of_improvement_per_task(xs: Sequence[np.ndarray], ys: Sequence[np.ndarray]) -> float:
+    """:func:`probability_of_improvement` where each task has its own run counts: ``xs[t]``, ``ys[t]``.
+
+    The same definition (per task, then the mean over tasks), so a task with 5 seeds keeps all 5 beside
+    one with 3 instead of being cut to a ``(3, tasks)`` matrix.
+
+    Example:
+        >>> probability_of_improvement_per_task([np.array([2.0, 3.0]), np.array([5.0])],
+        ...                                     [np.array([1.0, 3.0]), np.array([4.0, 6.0, 7.0])])
+        0.47916666666666663
+    """
+    xs, ys = _tasks(xs), _tasks(ys)
+    if len(xs) != len(ys):
+        raise ValueError(f"x has {len(xs)} tasks and y has {len(ys)}: they must match")
+    pairs = zip(xs, ys, strict=True)
+    per_task = [np.mean((x[:, None] > y[None, :]) + 0.5 * (x[:, None] == y[None, :])) for x, y in pairs]
     return float(np.mean(per_task))
 
 
@@ -110,6 +125,40 @@ def probability_of_improvement_interval(
     tail = 100 * (1 - confidence) / 2
     low, high = np.percentile(samples, [tail, 100 - tail])
     return Interval(probability_of_improvement(x, y), float(low), float(high))
+
+
+def probability_of_improvement_per_task_interval(
+    xs: Sequence[np.ndarray],
+    ys: Sequence[np.ndarray],
+    rng: np.random.Generator,
+    repetitions: int = 2000,
+    confidence: float = 0.95,
+) -> Interval:
+    """:func:`probability_of_improvement_per_task` with a stratified-bootstrap interval.
+
+    Runs are resampled with replacement within each task and algorithm, each at its own count.
+    """
+    xs, ys = _tasks(xs), _tasks(ys)
+
+    def resample(tasks: list[np.ndarray]) -> list[np.ndarray]:
+        return [runs[rng.integers(0, len(runs), size=len(runs))] for runs in tasks]
+
+    samples = np.array(
+        [probability_of_improvement_per_task(resample(xs), resample(ys)) for _ in range(repetitions)]
+    )
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(samples, [tail, 100 - tail])
+    return Interval(probability_of_improvement_per_task(xs, ys), float(low), float(high))
+
+
+def _tasks(tasks: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Each task's runs as a flat float array, checked like :func:`_scores` checks a matrix."""
+    arrays = [np.asarray(runs, dtype=np.float64).ravel() for runs in tasks]
+    if not arrays or any(a.size == 0 for a in arrays):
+        raise ValueError("scores must be a non-empty list of tasks, each with at least one run")
+    if not all(np.isfinite(a).all() for a in arrays):
+        raise ValueError("scores must be finite")
+    return arrays
 
 
 def _resample(scores: np.ndarray, rng: np.random.Generator) -> np.ndarray:

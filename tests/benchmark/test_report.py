@@ -271,6 +271,20 @@ def test_aggregates_say_when_they_cut_an_algorithms_runs_to_its_smallest_seed_co
     assert "- pebble uses" not in text
 
 
+def test_probability_of_improvement_keeps_every_run_of_envs_with_different_seed_counts(tmp_path):
+    finals = {("rime", "mistake0.3"): [700, 500, 900, 600], ("pebble", "mistake0.3"): [400, 650, 800],
+              ("rime", "mistake0.1"): [900, 800], ("pebble", "mistake0.1"): [850, 700, 800]}  # fmt: skip
+    for (algo, teacher), values in finals.items():
+        write_cells(tmp_path, algo, teacher, [float(v) for v in values])
+    text = write_report(tmp_path, repetitions=50).read_text()
+    # 0.3: 7 of 12 pairs; 0.1: 4.5 of 6 (800 ties 800); their mean 2/3. Cut to each env's first 2 runs it
+    # would be 0.75.
+    assert row(text, "Probability", "| rime | pebble |").startswith("| rime | pebble | 0.67 [")
+    line = row(text, "Probability of improvement per env", "| PbRL/Walker-walk-mistake0.3-v0 |")
+    assert line.startswith(f"| PbRL/Walker-walk-mistake0.3-v0 | pebble | rime | {5 / 12:.2f} [")
+    assert line.endswith("| 3 / 4 |")
+
+
 def test_only_mistake_teachers_lie_on_the_error_rate_axis():
     from pbrl_envs.benchmark.figures import _on_mistake_axis
 

@@ -78,6 +78,26 @@ def test_mismatched_tasks_are_refused():
         stats.probability_of_improvement(np.zeros((2, 2)), np.zeros((2, 3)))
 
 
+def test_per_task_probability_of_improvement_keeps_each_tasks_run_count():
+    rng = np.random.default_rng(2)
+    x, y = rng.normal(size=(6, 3)), rng.normal(size=(4, 3))
+    matrix = stats.probability_of_improvement(x, y)
+    assert stats.probability_of_improvement_per_task(list(x.T), list(y.T)) == matrix
+    xs, ys = [x[:, 0], x[:3, 1]], [y[:, 0], y[:2, 1]]  # task 2 with fewer runs: its own pairs only
+    expected = (np.mean(x[:, 0, None] > y[None, :, 0]) + np.mean(x[:3, 1, None] > y[None, :2, 1])) / 2
+    assert stats.probability_of_improvement_per_task(xs, ys) == pytest.approx(expected)
+    interval = stats.probability_of_improvement_per_task_interval(xs, ys, np.random.default_rng(0), 300)
+    assert interval.low <= interval.estimate <= interval.high and interval.estimate == pytest.approx(expected)
+    again = stats.probability_of_improvement_per_task_interval(xs, ys, np.random.default_rng(0), 300)
+    assert again == interval  # the generator decides the bootstrap
+    with pytest.raises(ValueError, match="x has 2 tasks and y has 1"):
+        stats.probability_of_improvement_per_task(xs, ys[:1])
+    with pytest.raises(ValueError, match="each with at least one run"):
+        stats.probability_of_improvement_per_task([x[:, 0], np.array([])], ys)
+    with pytest.raises(ValueError, match="finite"):
+        stats.probability_of_improvement_per_task([np.array([np.inf]), x[:, 1]], ys)
+
+
 def test_docstring_examples_run():
     result = doctest.testmod(stats)
     assert result.attempted > 0 and result.failed == 0
