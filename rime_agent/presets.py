@@ -12,7 +12,8 @@ The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-
   most 10 sessions of the protocol's size (``pbrl_envs.protocol.MAX_SCALED_SESSIONS``), which cuts only
   Meta-World's 200: Button-press-mistake0.3 gets Walker's 1000 labels, 100 every 10k steps, and
   Hammer-mistake0.2 2000, 200 every 10k. Reward training grows with the square of the session count;
-  200 sessions would cost a cpu run hours (``benchmarks/session_cost.py``).
+  200 sessions would cost a cpu run hours (``benchmarks/session_cost.py``). An explicit
+  ``feedback.total`` is not cut: it is refused if its sessions do not fit the run (:func:`run_schedule`).
 - ``demo``: ``cpu`` shortened to 15k steps and 500 labels (5 sessions): a few minutes, for ``make demo``.
 - ``smoke``: tiny networks and schedules that finish in well under a minute, for tests.
 
