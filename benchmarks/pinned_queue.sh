@@ -3,10 +3,16 @@
 #
 #   benchmarks/pinned_queue.sh QUEUE [VENV]
 #
-# QUEUE has one sweep a line, "CLONE SWEEP_FILE" (SWEEP_FILE relative to the clone; '#' starts a comment):
+# QUEUE has one sweep a line, "CLONE SWEEP_FILE [OPTIONS]" (SWEEP_FILE relative to the clone; OPTIONS are
+# `pbrl-bench run` options, which win over the file's; '#' starts a comment):
 #
 #   /work/sweepA benchmarks/sweeps/walker_oracle_ceiling_cpu.toml
-#   /work/sweepB benchmarks/sweeps/grid_button_press_cpu.toml
+#   /work/sweepB benchmarks/sweeps/grid_button_press_cpu.toml --seeds 0
+#   /work/sweepB benchmarks/sweeps/grid_button_press_cpu.toml --seeds 1
+#
+# One seed a line runs each seed's algorithms side by side (rime and pebble of seed 0, then of seed 1, ...):
+# a grid stopped half-way has paired seeds, and the cells compared share the machine alike. The runner
+# merges the lines' cells into the sweep folder's one plan.
 #
 # Each sweep runs with the clone first on PYTHONPATH (its code, not the checkout's), one torch thread a cell,
 # MUJOCO_GL=egl, and the sweep file's workers (two at a time here). Before a sweep starts, the folders of its
@@ -19,7 +25,7 @@
 set -euo pipefail
 queue=${1:?usage: pinned_queue.sh QUEUE [VENV]}
 venv=${2:-$(cd "$(dirname "$0")/.." && pwd)/.venv}
-while read -r clone sweep _ <&3; do
+while read -r clone sweep options <&3; do
   [[ -z "${clone}" || "${clone}" == \#* ]] && continue
   [[ -d "${clone}/.git" ]] || { echo "pinned_queue: ${clone} is not a clone" >&2; exit 2; }
   [[ -f "${clone}/${sweep}" ]] || { echo "pinned_queue: no ${sweep} in ${clone}" >&2; exit 2; }
@@ -28,8 +34,10 @@ while read -r clone sweep _ <&3; do
   for cell in "${clone}/${out}"/cells/*/; do
     [[ -d "${cell}" && ! -f "${cell}/record.json" ]] && { echo "removing unfinished ${cell}"; rm -rf "${cell}"; }
   done
-  echo "$(date -u +%FT%TZ) ${clone} @ $(git -C "${clone}" rev-parse --short HEAD): ${sweep}"
+  echo "$(date -u +%FT%TZ) ${clone} @ $(git -C "${clone}" rev-parse --short HEAD): ${sweep} ${options}"
+  # shellcheck disable=SC2086  # the options are split into words on purpose
   (cd "${clone}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${clone}" \
-    "${venv}/bin/pbrl-bench" run --sweep "${sweep}" --quiet < /dev/null) || echo "pinned_queue: ${sweep} ended with $?"
+    "${venv}/bin/pbrl-bench" run --sweep "${sweep}" ${options} --quiet < /dev/null) \
+    || echo "pinned_queue: ${sweep} ${options} ended with $?"
 done 3< "${queue}"
 echo "$(date -u +%FT%TZ) queue done"
