@@ -126,7 +126,7 @@ class Sweep:
 
     @property
     def cells(self) -> list[Cell]:
-        """Every cell, env-major, then algorithm, then seed."""
+        """Every cell, env-major, then seed, then algorithm (:func:`grid`)."""
         return grid(self.algos, self.envs, self.seeds)
 
     def run(
@@ -212,8 +212,16 @@ class Sweep:
 
 
 def grid(algos: Sequence[str], envs: Sequence[str], seeds: Sequence[int]) -> list[Cell]:
-    """Every cell of ``algos`` x ``envs`` x ``seeds``, env-major, then algorithm, then seed."""
-    return [Cell(a, e, s) for e in envs for a in algos for s in seeds]
+    """Every cell of ``algos`` x ``envs`` x ``seeds``, env-major, then seed, then algorithm.
+
+    The algorithms of one seed come together, so a pool of workers runs them side by side: a sweep stopped
+    half-way holds paired seeds, and the cells compared share the machine alike (their wall-clocks too).
+
+    Example:
+        >>> [(c.algo, c.seed) for c in grid(["rime", "pebble"], ["PbRL/Walker-walk-mistake0.3-v0"], [0, 1])]
+        [('rime', 0), ('pebble', 0), ('rime', 1), ('pebble', 1)]
+    """
+    return [Cell(a, e, s) for e in envs for s in seeds for a in algos]
 
 
 def recorded_cells(out: str | Path) -> list[Cell]:

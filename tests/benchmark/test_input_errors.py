@@ -237,8 +237,8 @@ def test_a_bool_is_not_a_step_count_for_a_run_plan():
 def test_the_modules_examples_run():
     import doctest
 
-    from pbrl_envs.benchmark import paper, records, report, session_tables, settings
+    from pbrl_envs.benchmark import paper, records, report, session_tables, settings, sweep
 
-    for module in (paper, records, report, session_tables, settings):
+    for module in (paper, records, report, session_tables, settings, sweep):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted > 0 and result.failed == 0
