@@ -3,13 +3,13 @@
 Issue 17 asks, where reward training takes more than a third of a cell, to make it cheaper without changing
 what it computes (batch the members, chunk the passes without gradients, reuse features). This measures
 how much room there is: one feedback session of the agent's own ``RewardTrainer`` (the RIME discriminator
-on, the cpu preset resolved for ``--task``, as ``benchmarks/session_cost.py`` builds it), on ``--labels``
-synthetic pairs of the task's shapes, timed epoch by epoch, against a plain ``(6400, 256) @ (256, 256)``
-float32 matrix product in the same process and thread. It prints
+on, the cpu preset resolved for ``--task``, built and warmed up by ``benchmarks/session_cost.py``), on
+``--labels`` synthetic pairs of the task's shapes, timed epoch by epoch, against a plain float32
+``(6400, 256) @ (256, 256)`` matrix product in the same process and thread. It prints
 
 - the session's effective rate: the floating-point work an epoch must do (the judging forward pass over
-  every pair, then forward and backward over the minibatches: ~3x a forward pass, the first layer's input
-  gradient not needed) divided by its time;
+  every pair, then forward and backward over the pairs it trains on: ~3x a forward pass, the first
+  layer's input gradient not needed) divided by its time;
 - the matrix product's rate, and their ratio (1.0: the epoch runs at the speed of its matrix products);
 - the share of the epoch each kind of operation takes (torch.profiler): what a rewrite that computes the
   same could still remove is what is not matrix products.
@@ -24,20 +24,17 @@ measured in one process, so contention affects both sides alike.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
-from reward_robustness import reward_config
+from session_cost import warmed_up_learner
 from torch import nn
 from torch.profiler import ProfilerActivity, profile
 
-import pbrl_envs
 from pbrl_envs.benchmark.cell import provenance, write_json
-from rime_agent.preferences import PreferenceDataset
-from rime_agent.reward_training import build_reward_learner
 
 HIDDEN = 256
 """Width of the timed matrix product: the reward network's hidden layers."""
@@ -54,14 +51,15 @@ def matmul_rate(repetitions: int) -> float:
     return repetitions * 2 * 6400 * HIDDEN * HIDDEN / (time.perf_counter() - start) / 1e9
 
 
-def epoch_flops(members: nn.ModuleList, labels: int, length: int) -> float:
-    """The floating-point work of one epoch: judge forward + training forward and backward, all members."""
+def epoch_flops(members: nn.ModuleList, judged: int, trained: int, length: int) -> float:
+    """The floating-point work of one epoch, all members: the judging forward pass over ``judged`` pairs,
+    then forward and backward over the ``trained`` ones."""
     total = 0.0
     for member in members:
         shapes = [(m.in_features, m.out_features) for m in member.modules() if isinstance(m, nn.Linear)]
         forward = sum(2 * i * o for i, o in shapes)  # per transition
         backward = 2 * forward - 2 * shapes[0][0] * shapes[0][1]  # no input gradient of the first layer
-        total += labels * 2 * length * (forward + forward + backward)
+        total += 2 * length * (judged * forward + trained * (forward + backward))
     return total
 
 
@@ -74,29 +72,17 @@ def main() -> None:
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    env = gym.make(pbrl_envs.env_id(args.task, "oracle")).unwrapped
-    obs_dim, act_dim, length = env.observation_space.shape[0], env.action_space.shape[0], env.segment_length
-    env.close()
-    generator = torch.Generator().manual_seed(args.seed)
-    one_epoch = (("reward.max_epochs", 1), ("reward.min_epochs", 1))
-    config = reward_config(args.task, "rime", args.labels, args.labels, one_epoch)
-    model, trainer = build_reward_learner(config, obs_dim, act_dim, generator)
-    rng = np.random.default_rng(args.seed)
-    n = args.labels
-    obs = rng.normal(size=(2, n, length, obs_dim)).astype(np.float32)
-    act = rng.uniform(-1, 1, size=(2, n, length, act_dim)).astype(np.float32)
-    data = PreferenceDataset(length, obs_dim, act_dim)
-    ids = np.arange(n)
-    data.add(obs[0], act[0], obs[1], act[1], rng.integers(0, 2, n).astype(np.float32), ids, ids, ids)
-    trainer.train_session(data)  # warm-up: the optimiser's state, the discriminator's first statistics
-    seconds, rates = [], []
+    model, trainer, data = warmed_up_learner(args.task, "rime", args.labels, 1, args.seed)
+    n, length = len(data), data.shapes["obs0"][0]
+    seconds, rates, trained = [], [], []
     for _ in range(args.epochs):  # matrix product and epoch in turn, so that both see the same machine
         rates.append(matmul_rate(40))
         start = time.perf_counter()
-        trainer.train_session(data)
+        stats = trainer.train_session(data)
         seconds.append(time.perf_counter() - start)
+        trained.append(int(stats.used.sum()))
     epoch = float(np.median(seconds))
-    effective = epoch_flops(model.members, n, length) / epoch / 1e9
+    effective = epoch_flops(model.members, n, int(np.median(trained)), length) / epoch / 1e9
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         trainer.train_session(data)
     total = sum(e.self_cpu_time_total for e in prof.key_averages())
@@ -105,11 +91,9 @@ def main() -> None:
     matmuls = sum(v for k, v in shares.items() if k in products)
     top = dict(sorted(shares.items(), key=lambda kv: -kv[1])[:8])
     result = {
-        "command": "python benchmarks/reward_training_efficiency.py " + " ".join(
-            f"--{k} {v}" for k, v in vars(args).items() if v is not None
-        ),
-        "task": args.task, "labels": n, "segment_length": length, "input_dim": obs_dim + act_dim,
-        "members": len(model.members), "hidden_dim": config.reward.hidden_dim, "epoch_seconds": seconds,
+        "command": "python " + " ".join(sys.argv),
+        "task": args.task, "labels": n, "trained_per_epoch": trained, "segment_length": length,
+        "input_dim": model.obs_dim + model.act_dim, "members": len(model.members), "epoch_seconds": seconds,
         "ms_per_label_epoch": 1000 * epoch / n, "effective_gflops": effective,
         "matmul_gflops": float(np.median(rates)), "ratio_to_matmul": effective / float(np.median(rates)),
         "matmul_share": matmuls, "top_operations_share": top, "provenance": provenance(),

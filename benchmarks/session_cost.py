@@ -32,11 +32,20 @@ from reward_robustness import reward_config
 import pbrl_envs
 from pbrl_envs.benchmark.cell import provenance, write_json
 from rime_agent.preferences import PreferenceDataset
-from rime_agent.reward_training import build_reward_learner
+from rime_agent.reward_model import RewardEnsemble
+from rime_agent.reward_training import RewardTrainer, build_reward_learner
 
 
-def timed_session(task: str, algo: str, labels: int, epochs: int, seed: int) -> dict[str, float]:
-    """Seconds of one ``epochs``-epoch session on ``labels`` synthetic pairs (after a 1-epoch warm-up)."""
+def warmed_up_learner(
+    task: str, algo: str, labels: int, epochs: int, seed: int
+) -> tuple[RewardEnsemble, RewardTrainer, PreferenceDataset]:
+    """The agent's reward learning for ``task`` after a 1-epoch warm-up session, and its synthetic data.
+
+    ``labels`` pairs of random segments of the task's shapes, labelled by a hidden linear reward through a
+    mistake-0.3 teacher; the ``cpu`` preset of ``algo`` with ``epochs`` epochs a session (set on the
+    trainer after the warm-up, which gives the optimiser its state and the discriminator its first
+    statistics).
+    """
     env = gym.make(pbrl_envs.env_id(task, "oracle")).unwrapped
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     length = env.segment_length  # the labelled segments; the agent stores no margin without SURF
@@ -55,10 +64,16 @@ def timed_session(task: str, algo: str, labels: int, epochs: int, seed: int) -> 
     answer = teacher.label(rewards[0], rewards[1], ids, ids + labels, float(rewards.mean()))
     data = PreferenceDataset(length, obs_dim, act_dim)
     data.add(obs[0], act[0], obs[1], act[1], answer.labels, ids, ids, ids + labels)
-    _, trainer = build_reward_learner(config, obs_dim, act_dim, generator)
+    model, trainer = build_reward_learner(config, obs_dim, act_dim, generator)
     trainer.max_epochs = trainer.min_epochs = 1
     trainer.train_session(data)  # warm-up
     trainer.max_epochs = trainer.min_epochs = epochs
+    return model, trainer, data
+
+
+def timed_session(task: str, algo: str, labels: int, epochs: int, seed: int) -> dict[str, float]:
+    """Seconds of one ``epochs``-epoch session on ``labels`` synthetic pairs (after a 1-epoch warm-up)."""
+    _, trainer, data = warmed_up_learner(task, algo, labels, epochs, seed)
     start = time.perf_counter()
     stats = trainer.train_session(data)
     seconds = time.perf_counter() - start
