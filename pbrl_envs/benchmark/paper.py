@@ -46,9 +46,16 @@ _TEACHERS = "the other-teachers table"
 _TABLE: dict[tuple[str, str, str], PaperResult] = {}
 
 
-def _add(table: str, runs: int, task: str, teacher: str, rows: dict[str, tuple[float, float]]) -> None:
+def _add(
+    table: str,
+    runs: int,
+    task: str,
+    teacher: str,
+    rows: dict[str, tuple[float, float]],
+    labels: int | None = None,
+) -> None:
     for algo, (mean, std) in rows.items():
-        _TABLE[(algo, task, teacher)] = PaperResult(float(mean), float(std), runs, table)
+        _TABLE[(algo, task, teacher)] = PaperResult(float(mean), float(std), runs, table, labels)
 
 
 # Component analysis: WS / tau_lower / tau_upper switches, 5 runs.
@@ -83,21 +90,16 @@ _add(_ROBUST, 5, "Hammer", "mistake0.3", {"pebble": (8.6, 4.8), "rime": (58.5, 4
 # there is 4000 (2N), so PEBBLE's 2N number (165 +- 35) is the one set next to ours.
 _VOLUME = "the feedback-volume trade-off table"
 _ERROR = "the error-rate trade-off table"
-for _task, _eps, _labels, _rime, _pebble in (
-    ("Walker-walk", "0.2", 1000, (894, 80), (656, 158)),
-    ("Quadruped-walk", "0.2", 4000, (477, 152), (212, 47)),
-    ("Quadruped-walk", "0.3", 4000, (301, 184), (165, 35)),
-    ("Button-press", "0.2", 20000, (93.4, 13.6), (26.2, 35.7)),
+for _table, _task, _eps, _labels, _rime, _pebble in (
+    (_VOLUME, "Walker-walk", "0.2", 1000, (894, 80), (656, 158)),
+    (_VOLUME, "Quadruped-walk", "0.2", 4000, (477, 152), (212, 47)),
+    (_VOLUME, "Quadruped-walk", "0.3", 4000, (301, 184), (165, 35)),
+    (_VOLUME, "Button-press", "0.2", 20000, (93.4, 13.6), (26.2, 35.7)),
+    (_ERROR, "Quadruped-walk", "0.1", 2000, (484, 166), (292, 166)),
+    (_ERROR, "Hammer", "0.1", 20000, (46.5, 43.9), (36.6, 41.4)),
+    (_ERROR, "Hammer", "0.2", 20000, (41.2, 48.0), (20.0, 17.8)),  # half the protocol's 40000: none at 40000
 ):
-    for _algo, _v in (("rime", _rime), ("pebble", _pebble)):
-        _TABLE[(_algo, _task, f"mistake{_eps}")] = PaperResult(*map(float, _v), 5, _VOLUME, _labels)
-for _task, _eps, _labels, _rime, _pebble in (
-    ("Quadruped-walk", "0.1", 2000, (484, 166), (292, 166)),
-    ("Hammer", "0.1", 20000, (46.5, 43.9), (36.6, 41.4)),
-    ("Hammer", "0.2", 20000, (41.2, 48.0), (20.0, 17.8)),  # half the protocol's 40000: none at 40000
-):
-    for _algo, _v in (("rime", _rime), ("pebble", _pebble)):
-        _TABLE[(_algo, _task, f"mistake{_eps}")] = PaperResult(*map(float, _v), 5, _ERROR, _labels)
+    _add(_table, 5, _task, f"mistake{_eps}", {"rime": _rime, "pebble": _pebble}, _labels)
 
 # Other teachers, 5 runs: (oracle, equal, skip, myopic) per algorithm. The paper's myopic gamma is 0.9.
 for _task, _rows in (
