@@ -131,12 +131,11 @@ def run_schedule(config: RIMEConfig, protocol: Protocol, env_budget: int) -> Pro
     # An explicit feedback.total is kept (and checked against the env's budget), not cut to 10 sessions.
     scaled = schedule.scaled(config.run.total_steps or protocol.total_steps, feedback.total is None)
     if feedback.total is not None and scaled.total_feedback < feedback.total:
-        s = scaled
         raise ValueError(
-            f"feedback.total={feedback.total} does not fit the run: sessions of {s.feedback_per_session} "
-            f"every {s.feedback_every} steps from step {s.seed_steps + s.unsupervised_steps} ask at most "
-            f"{s.total_feedback} labels before run.total_steps={s.total_steps}; lower feedback.total or "
-            "lengthen the run"
+            f"feedback.total={feedback.total} does not fit the run: sessions of "
+            f"{scaled.feedback_per_session} every {scaled.feedback_every} steps from step "
+            f"{scaled.pretraining_steps} ask at most {scaled.total_feedback} labels before "
+            f"run.total_steps={scaled.total_steps}; lower feedback.total or lengthen the run"
         )
     return scaled
 

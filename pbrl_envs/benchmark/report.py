@@ -481,20 +481,22 @@ def _improvement_table(
         shared = [e for e in envs if (e, x) in groups and (e, y) in groups]
         if not shared:
             continue
-        ci = probability_of_improvement_per_task_interval(
-            _finals(groups, shared, x), _finals(groups, shared, y), rng, repetitions
-        )
-        mark = f" {_UNEQUAL}" if _differ(unequal, shared, x, y) else ""
-        lines.append(f"| {x} | {y} | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark} | {len(shared)} |")
+        lines.append(f"| {x} | {y} | {_improvement(groups, shared, x, y, rng, repetitions, unequal)} | "
+                     f"{len(shared)} |")  # fmt: skip
     if any(_UNEQUAL in line for line in lines[4:]):
         lines += ["", f"{_UNEQUAL} X and Y used budgets more than {BUDGET_TOLERANCE:.0%} apart on at least "
                   "one of these envs: not a comparison at equal feedback."]  # fmt: skip
     return [*lines, ""] + _improvement_per_env(groups, envs, pbrl, rng, repetitions, unequal)
 
 
-def _finals(groups: Mapping, envs: Sequence[str], algo: str) -> list[np.ndarray]:
-    """Every run's final score of ``algo``, one array per env (each env at its own seed count)."""
-    return [np.array([r["final"] for r in groups[env, algo]]) for env in envs]
+def _improvement(
+    groups: Mapping, envs: Sequence[str], x: str, y: str, rng, repetitions: int, unequal: Mapping
+) -> str:
+    """P(X > Y) over ``envs`` with its interval, every run of each env, marked if the budgets differ."""
+    finals = [[np.array([r["final"] for r in groups[env, algo]]) for env in envs] for algo in (x, y)]
+    ci = probability_of_improvement_per_task_interval(*finals, rng, repetitions)
+    mark = f" {_UNEQUAL}" if _differ(unequal, envs, x, y) else ""
+    return f"{ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark}"
 
 
 def _improvement_per_env(
@@ -506,12 +508,8 @@ def _improvement_per_env(
         for x, y in itertools.combinations(pbrl, 2):
             if (env, x) not in groups or (env, y) not in groups:
                 continue
-            ci = probability_of_improvement_per_task_interval(
-                _finals(groups, [env], x), _finals(groups, [env], y), rng, repetitions
-            )
-            mark = f" {_UNEQUAL}" if _differ(unequal, [env], x, y) else ""
-            rows.append(f"| {env} | {x} | {y} | {ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark} | "
-                        f"{len(groups[env, x])} / {len(groups[env, y])} |")  # fmt: skip
+            p = _improvement(groups, [env], x, y, rng, repetitions, unequal)
+            rows.append(f"| {env} | {x} | {y} | {p} | {len(groups[env, x])} / {len(groups[env, y])} |")
     return section(
         "Probability of improvement per env, 95% intervals",
         "Each pair once, in the report's algorithm order; P(Y > X) = 1 - P(X > Y).",

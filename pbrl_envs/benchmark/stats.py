@@ -105,9 +105,7 @@ def stratified_bootstrap(
     """
     scores = _scores(scores)
     samples = np.array([aggregate(_resample(scores, rng)) for _ in range(repetitions)])
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(samples, [tail, 100 - tail])
-    return Interval(aggregate(scores), float(low), float(high))
+    return _percentile_interval(aggregate(scores), samples, confidence)
 
 
 def probability_of_improvement_interval(
@@ -122,9 +120,7 @@ def probability_of_improvement_interval(
     samples = np.array(
         [probability_of_improvement(_resample(x, rng), _resample(y, rng)) for _ in range(repetitions)]
     )
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(samples, [tail, 100 - tail])
-    return Interval(probability_of_improvement(x, y), float(low), float(high))
+    return _percentile_interval(probability_of_improvement(x, y), samples, confidence)
 
 
 def probability_of_improvement_per_task_interval(
@@ -146,9 +142,7 @@ def probability_of_improvement_per_task_interval(
     samples = np.array(
         [probability_of_improvement_per_task(resample(xs), resample(ys)) for _ in range(repetitions)]
     )
-    tail = 100 * (1 - confidence) / 2
-    low, high = np.percentile(samples, [tail, 100 - tail])
-    return Interval(probability_of_improvement_per_task(xs, ys), float(low), float(high))
+    return _percentile_interval(probability_of_improvement_per_task(xs, ys), samples, confidence)
 
 
 def _tasks(tasks: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -159,6 +153,13 @@ def _tasks(tasks: Sequence[np.ndarray]) -> list[np.ndarray]:
     if not all(np.isfinite(a).all() for a in arrays):
         raise ValueError("scores must be finite")
     return arrays
+
+
+def _percentile_interval(estimate: float, samples: np.ndarray, confidence: float) -> Interval:
+    """``estimate`` with the central ``confidence`` percentile interval of its bootstrap ``samples``."""
+    tail = 100 * (1 - confidence) / 2
+    low, high = np.percentile(samples, [tail, 100 - tail])
+    return Interval(estimate, float(low), float(high))
 
 
 def _resample(scores: np.ndarray, rng: np.random.Generator) -> np.ndarray:
