@@ -1,43 +1,121 @@
 #!/usr/bin/env bash
-# Run sweeps one after another, each from its own clone pinned at the commit its grid uses.
+# Run sweeps one after another, each from a clone pinned at the commit its grid uses.
 #
 #   benchmarks/pinned_queue.sh QUEUE [VENV]
 #
-# QUEUE has one sweep a line, "CLONE SWEEP_FILE [OPTIONS]" (SWEEP_FILE relative to the clone; OPTIONS are
-# `pbrl-bench run` options, which win over the file's; '#' starts a comment):
+# QUEUE has one sweep a line, "PIN SWEEP_FILE [OPTIONS]" ('#' starts a comment):
+#   PIN         a commit of this checkout, or the path of an existing clone. A commit's clone is made once,
+#               at $PINNED_DIR/<first 12 digits> ($PINNED_DIR defaults to ../pinned beside this checkout);
+#   SWEEP_FILE  relative to the clone. A sweep file the pin lacks (a grid file added after it) is copied in
+#               from this checkout, untracked, which leaves the records' git_dirty false;
+#   OPTIONS     `pbrl-bench run` options, which win over the file's.
 #
-#   /work/sweepA benchmarks/sweeps/walker_oracle_ceiling_cpu.toml
-#   /work/sweepB benchmarks/sweeps/grid_button_press_cpu.toml --seeds 0
-#   /work/sweepB benchmarks/sweeps/grid_button_press_cpu.toml --seeds 1
+#   f4c9cab benchmarks/sweeps/walker_official_cpu.toml --seeds 0
+#   d13ffeb benchmarks/sweeps/grid_button_press_cpu.toml --seeds 0
 #
 # One seed a line runs each seed's algorithms side by side (rime and pebble of seed 0, then of seed 1, ...):
 # a grid stopped half-way has paired seeds, and the cells compared share the machine alike. The runner
 # merges the lines' cells into the sweep folder's one plan.
 #
-# Each sweep runs with the clone first on PYTHONPATH (its code, not the checkout's), one torch thread a cell,
-# MUJOCO_GL=egl, and the sweep file's workers (two at a time here). Before a sweep starts, the folders of its
-# unfinished cells (no record.json: killed with a session) are deleted, so that no commit's runner can reuse
-# a killed attempt's work folder (f4c9cab appends to it; later commits set it aside). Finished cells are
-# skipped by the runner, so a queue started again resumes where it stopped. VENV defaults to this
-# checkout's .venv. Start it in the background and in the cells' own session:
+# Every line is checked before the first sweep starts (the pin, the clone, the sweep file and its `out`); a
+# bad line stops the queue with one line naming it, and nothing has run. Then, for each line:
+#   1. the folders of the sweep's unfinished cells in the clone (no record.json: killed with a session) are
+#      deleted, so that no commit's runner can reuse a killed attempt's work folder (f4c9cab appends to it;
+#      later commits set it aside);
+#   2. the sweep's cells finished in this checkout (the committed results) are copied into the clone, so
+#      that a fresh clone never runs a finished cell again (the runner skips finished cells);
+#   3. the sweep runs with the clone first on PYTHONPATH (its code, not the checkout's), one torch thread a
+#      cell, MUJOCO_GL=egl, and the sweep file's workers;
+#   4. its finished cells are copied into this checkout (benchmarks/sync_cells.sh), ready to commit.
+# A queue started again therefore resumes where it stopped. Steps 2 and 4 apply to a relative `out` (an
+# absolute one is the same folder for the clone and the checkout). VENV defaults to this checkout's .venv.
+# Start it in the background and in the cells' own session:
 #
-#   nohup benchmarks/pinned_queue.sh queue.txt > queue.log 2>&1 &
+#   nohup benchmarks/pinned_queue.sh benchmarks/sweeps/queue_open_grids.txt > queue.log 2>&1 &
 set -euo pipefail
 queue=${1:?usage: pinned_queue.sh QUEUE [VENV]}
-venv=${2:-$(cd "$(dirname "$0")/.." && pwd)/.venv}
-while read -r clone sweep options <&3; do
-  [[ -z "${clone}" || "${clone}" == \#* ]] && continue
-  [[ -d "${clone}/.git" ]] || { echo "pinned_queue: ${clone} is not a clone" >&2; exit 2; }
-  [[ -f "${clone}/${sweep}" ]] || { echo "pinned_queue: no ${sweep} in ${clone}" >&2; exit 2; }
-  out=$("${venv}/bin/python" -c 'import sys, tomllib; print(tomllib.load(open(sys.argv[1], "rb"))["out"])' \
-    "${clone}/${sweep}")
-  for cell in "${clone}/${out}"/cells/*/; do
+here=$(cd "$(dirname "$0")" && pwd)
+checkout=$(cd "${here}/.." && pwd)
+venv=${2:-${checkout}/.venv}
+pinned_dir=${PINNED_DIR:-$(dirname "${checkout}")/pinned}
+
+die() { echo "pinned_queue: $*" >&2; exit 2; }
+[[ -f "${queue}" ]] || die "no queue file ${queue}"
+[[ -x "${venv}/bin/pbrl-bench" ]] || die "no ${venv}/bin/pbrl-bench (make .venv/.installed first, or pass VENV)"
+
+# The sweep file's text as the run will see it: the clone's (or the pin's) own, else this checkout's.
+sweep_text() {  # PIN_DIR COMMIT SWEEP
+  if [[ -f "$1/$3" ]]; then cat "$1/$3"
+  elif [[ ! -d "$1" ]] && git -C "${checkout}" cat-file -e "$2:$3" 2>/dev/null; then git -C "${checkout}" show "$2:$3"
+  elif [[ -f "${checkout}/$3" ]]; then cat "${checkout}/$3"
+  else return 1; fi
+}
+
+# The sweep's folder: OPTIONS' --out if given, else the file's `out`.
+sweep_out() {  # TEXT OPTIONS...
+  local text=$1 out="" previous=""; shift
+  for word in "$@"; do
+    [[ "${previous}" == --out ]] && out=${word}
+    [[ "${word}" == --out=* ]] && out=${word#--out=}
+    previous=${word}
+  done
+  [[ -n "${out}" ]] && { echo "${out}"; return; }
+  "${venv}/bin/python" -c 'import sys, tomllib; print(tomllib.loads(sys.stdin.read())["out"])' <<< "${text}"
+}
+
+lines=() dirs=() commits=() outs=()
+number=0
+while read -r pin sweep options <&3; do
+  number=$((number + 1))
+  [[ -z "${pin}" || "${pin}" == \#* ]] && continue
+  where="${queue}:${number}"
+  [[ -n "${sweep}" ]] || die "${where}: no sweep file after ${pin} (a line is PIN SWEEP_FILE [OPTIONS])"
+  if [[ -d "${pin}" ]]; then
+    [[ -d "${pin}/.git" ]] || die "${where}: ${pin} is a folder but not a clone"
+    dir=$(cd "${pin}" && pwd) commit=$(git -C "${pin}" rev-parse HEAD)
+  else
+    commit=$(git -C "${checkout}" rev-parse --verify --quiet "${pin}^{commit}") \
+      || die "${where}: ${pin} is neither a clone's folder nor a commit of ${checkout}"
+    dir=${pinned_dir}/${commit:0:12}
+  fi
+  if [[ -d "${dir}" ]]; then
+    [[ "$(git -C "${dir}" rev-parse HEAD)" == "${commit}" ]] || die "${where}: ${dir} is not at ${commit:0:12}"
+    [[ -z "$(git -C "${dir}" status --porcelain --untracked-files=no)" ]] \
+      || die "${where}: ${dir} has changed tracked files; its records would not be the commit's"
+  fi
+  text=$(sweep_text "${dir}" "${commit}" "${sweep}") \
+    || die "${where}: no ${sweep} at ${commit:0:12} nor in ${checkout}"
+  # shellcheck disable=SC2086  # the options are split into words on purpose
+  out=$(sweep_out "${text}" ${options}) || die "${where}: ${sweep} has no readable out"
+  lines+=("${sweep} ${options}") dirs+=("${dir}") commits+=("${commit}") outs+=("${out}")
+done 3< "${queue}"
+
+for i in "${!lines[@]}"; do
+  dir=${dirs[i]} commit=${commits[i]} out=${outs[i]} line=${lines[i]}
+  sweep=${line%% *} options=${line#* }
+  if [[ ! -d "${dir}" ]]; then
+    echo "cloning ${checkout} at ${commit:0:12} into ${dir}"
+    mkdir -p "$(dirname "${dir}")"
+    git clone -q --no-checkout "${checkout}" "${dir}" && git -C "${dir}" checkout -q "${commit}"
+  fi
+  if [[ ! -f "${dir}/${sweep}" ]]; then
+    echo "copying ${sweep} from ${checkout} (not in ${commit:0:12}; untracked)"
+    mkdir -p "$(dirname "${dir}/${sweep}")" && cp "${checkout}/${sweep}" "${dir}/${sweep}"
+  fi
+  [[ "${out}" == /* ]] && cells=${out} || cells=${dir}/${out}
+  for cell in "${cells}"/cells/*/; do
     [[ -d "${cell}" && ! -f "${cell}/record.json" ]] && { echo "removing unfinished ${cell}"; rm -rf "${cell}"; }
   done
-  echo "$(date -u +%FT%TZ) ${clone} @ $(git -C "${clone}" rev-parse --short HEAD): ${sweep} ${options}"
+  if [[ "${out}" != /* && -d "${checkout}/${out}/cells" ]]; then
+    "${here}/sync_cells.sh" --missing "${checkout}/${out}" "${cells}"
+  fi
+  echo "$(date -u +%FT%TZ) ${dir} @ ${commit:0:12}: ${line}"
   # shellcheck disable=SC2086  # the options are split into words on purpose
-  (cd "${clone}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${clone}" \
+  (cd "${dir}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${dir}" \
     "${venv}/bin/pbrl-bench" run --sweep "${sweep}" ${options} --quiet < /dev/null) \
-    || echo "pinned_queue: ${sweep} ${options} ended with $?"
-done 3< "${queue}"
+    || echo "pinned_queue: ${line} ended with $?"
+  if [[ "${out}" != /* && -d "${cells}/cells" ]]; then
+    "${here}/sync_cells.sh" "${cells}" "${checkout}/${out}"
+  fi
+done
 echo "$(date -u +%FT%TZ) queue done"

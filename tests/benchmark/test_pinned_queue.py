@@ -1,0 +1,106 @@
+"""benchmarks/pinned_queue.sh: sweeps run from clones pinned at a commit; finished cells never run again.
+
+The queue runs real (tiny) sac cells through `pbrl-bench` from a clone of this repository's HEAD, with this
+working tree's two scripts, in a scratch checkout made by `git clone`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+SCRIPTS = ("pinned_queue.sh", "sync_cells.sh")
+VENV = Path(sys.prefix)  # the environment running the tests has pbrl-bench
+SWEEP = """algos = ["sac"]
+envs = ["PbRL/Reacher-mistake0.3-v0"]
+seeds = "0"
+preset = "smoke"
+steps = 600
+eval_every = 300
+out = "results/queue_test"
+workers = 1
+"""
+CELL = "cells/sac__PbRL_Reacher-mistake0.3-v0__seed{}"
+
+
+def _git(*args: str, cwd: Path) -> str:
+    return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+
+
+@pytest.fixture
+def checkout(tmp_path: Path) -> Path:
+    """A clone of this repository's HEAD with this tree's queue scripts and an untracked sweep file."""
+    root = tmp_path / "checkout"
+    _git("clone", "-q", str(REPO), str(root), cwd=tmp_path)
+    for name in SCRIPTS:
+        shutil.copy2(REPO / "benchmarks" / name, root / "benchmarks" / name)
+    (root / "q.toml").write_text(SWEEP)
+    return root
+
+
+def _queue(checkout: Path, text: str, pinned: Path) -> subprocess.CompletedProcess:
+    queue = checkout / "queue.txt"
+    queue.write_text(text)
+    return subprocess.run(
+        ["bash", str(checkout / "benchmarks" / "pinned_queue.sh"), str(queue), str(VENV)],
+        cwd=checkout, capture_output=True, text=True, timeout=600,
+        env={**os.environ, "PINNED_DIR": str(pinned)},
+    )  # fmt: skip
+
+
+def test_a_commit_line_runs_from_its_own_clone_and_a_finished_cell_is_never_run_again(checkout, tmp_path):
+    head = _git("rev-parse", "HEAD", cwd=checkout)
+    pinned = tmp_path / "pinned"
+    done = _queue(checkout, f"# the grid\n{head[:7]} q.toml\n", pinned)
+    assert done.returncode == 0, done.stderr
+    clone = pinned / head[:12]
+    assert _git("rev-parse", "HEAD", cwd=clone) == head
+    assert (clone / "q.toml").read_text() == SWEEP  # copied in: the pin lacks it
+    first = checkout / "results/queue_test" / CELL.format(0) / "record.json"  # copied back to the checkout
+    record = json.loads(first.read_text())
+    assert record["status"] == "finished"
+    assert record["environment"]["git_commit"] == head and record["environment"]["git_dirty"] is False
+    before = first.read_bytes()
+
+    # A clone that lacks seed 0 (a fresh one, next session) and holds a killed attempt of seed 1.
+    shutil.rmtree(clone / "results/queue_test" / CELL.format(0))
+    killed = clone / "results/queue_test" / CELL.format(1) / "work"
+    killed.mkdir(parents=True)
+    (killed / "metrics.csv").write_text("step,value\n999,1\n")
+    again = _queue(checkout, f"{head} q.toml --seeds 0-1\n", pinned)
+    assert again.returncode == 0, again.stderr
+    assert "removing unfinished" in again.stdout
+    assert (clone / "results/queue_test" / CELL.format(0) / "record.json").read_bytes() == before  # not rerun
+    assert first.read_bytes() == before
+    second = checkout / "results/queue_test" / CELL.format(1)
+    assert json.loads((second / "record.json").read_text())["status"] == "finished"
+    assert not (clone / "results/queue_test" / CELL.format(1) / "work" / "metrics.csv").exists()
+
+
+def test_a_bad_line_stops_the_queue_before_anything_runs(checkout, tmp_path):
+    head = _git("rev-parse", "HEAD", cwd=checkout)
+    pinned = tmp_path / "pinned"
+    bad = _queue(checkout, f"{head} q.toml\nnosuchpin q.toml\n", pinned)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == [
+        f"pinned_queue: {checkout}/queue.txt:2: nosuchpin is neither a clone's folder nor a commit of "
+        f"{checkout}"
+    ]
+    assert not pinned.exists()  # the good first line made no clone
+    assert _queue(checkout, f"{head} missing.toml\n", pinned).stderr.strip() == (
+        f"pinned_queue: {checkout}/queue.txt:1: no missing.toml at {head[:12]} nor in {checkout}"
+    )
+    clone = pinned / head[:12]
+    _git("clone", "-q", str(checkout), str(clone), cwd=tmp_path)
+    (clone / "README.md").write_text("edited\n")
+    edited = _queue(checkout, f"{head} q.toml\n", pinned)
+    assert edited.returncode == 2
+    assert "has changed tracked files" in edited.stderr
+    assert not (clone / "results").exists()
