@@ -13,6 +13,14 @@
 #   f4c9cab benchmarks/sweeps/walker_official_cpu.toml --seeds 0
 #   d13ffeb benchmarks/sweeps/grid_button_press_cpu.toml --seeds 0
 #
+# A line "PIN exec OUTPUT COMMAND..." runs a benchmark script instead, in the clone with the same
+# environment (the venv's bin first on PATH). OUTPUT is the file or folder the command writes, relative to
+# the clone: a file that this checkout already has means the line is done and it is skipped; a folder is
+# copied into the clone first (the command is expected to resume from it, as reward_robustness.py does);
+# after the command, OUTPUT is copied into this checkout.
+#
+#   f4c9cab exec benchmarks/results/agent_overhead_official.json python benchmarks/agent_overhead.py --out benchmarks/results/agent_overhead_official.json
+#
 # One seed a line runs each seed's algorithms side by side (rime and pebble of seed 0, then of seed 1, ...):
 # a grid stopped half-way has paired seeds, and the cells compared share the machine alike. The runner
 # merges the lines' cells into the sweep folder's one plan.
@@ -63,6 +71,26 @@ sweep_out() {  # TEXT OPTIONS...
   "${venv}/bin/python" -c 'import sys, tomllib; print(tomllib.loads(sys.stdin.read())["out"])' <<< "${text}"
 }
 
+# An exec line: skipped if its OUTPUT file is here already; a folder is seeded into the clone; copied back.
+run_exec() {  # DIR COMMIT OUTPUT COMMAND
+  local dir=$1 commit=$2 output=$3 script=$4
+  if [[ -f "${checkout}/${output}" ]]; then echo "done before: ${output}"; return; fi
+  if [[ -d "${checkout}/${output}" ]]; then
+    mkdir -p "${dir}/${output}" && cp -R "${checkout}/${output}/." "${dir}/${output}/"
+  fi
+  echo "$(date -u +%FT%TZ) ${dir} @ ${commit:0:12}: exec ${script}"
+  (cd "${dir}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${dir}" PATH="${venv}/bin:${PATH}" \
+    bash -c "${script}" < /dev/null) || echo "pinned_queue: exec ${script} ended with $?"
+  if [[ -e "${dir}/${output}" ]]; then
+    mkdir -p "$(dirname "${checkout}/${output}")"
+    if [[ -d "${dir}/${output}" ]]; then
+      mkdir -p "${checkout}/${output}" && cp -R "${dir}/${output}/." "${checkout}/${output}/"
+    else
+      cp "${dir}/${output}" "${checkout}/${output}"
+    fi
+  fi
+}
+
 lines=() dirs=() commits=() outs=()
 number=0
 while read -r pin sweep options <&3; do
@@ -70,6 +98,11 @@ while read -r pin sweep options <&3; do
   [[ -z "${pin}" || "${pin}" == \#* ]] && continue
   where="${queue}:${number}"
   [[ -n "${sweep}" ]] || die "${where}: no sweep file after ${pin} (a line is PIN SWEEP_FILE [OPTIONS])"
+  if [[ "${sweep}" == exec ]]; then
+    read -r output script <<< "${options}"
+    [[ -n "${script:-}" && "${output}" != /* ]] \
+      || die "${where}: an exec line is PIN exec OUTPUT COMMAND (OUTPUT relative to the clone)"
+  fi
   if [[ -d "${pin}" ]]; then
     [[ -d "${pin}/.git" ]] || die "${where}: ${pin} is a folder but not a clone"
     dir=$(cd "${pin}" && pwd) commit=$(git -C "${pin}" rev-parse HEAD)
@@ -83,10 +116,14 @@ while read -r pin sweep options <&3; do
     [[ -z "$(git -C "${dir}" status --porcelain --untracked-files=no)" ]] \
       || die "${where}: ${dir} has changed tracked files; its records would not be the commit's"
   fi
-  text=$(sweep_text "${dir}" "${commit}" "${sweep}") \
-    || die "${where}: no ${sweep} at ${commit:0:12} nor in ${checkout}"
-  # shellcheck disable=SC2086  # the options are split into words on purpose
-  out=$(sweep_out "${text}" ${options}) || die "${where}: ${sweep} has no readable out"
+  if [[ "${sweep}" == exec ]]; then
+    out=${output}
+  else
+    text=$(sweep_text "${dir}" "${commit}" "${sweep}") \
+      || die "${where}: no ${sweep} at ${commit:0:12} nor in ${checkout}"
+    # shellcheck disable=SC2086  # the options are split into words on purpose
+    out=$(sweep_out "${text}" ${options}) || die "${where}: ${sweep} has no readable out"
+  fi
   lines+=("${sweep} ${options}") dirs+=("${dir}") commits+=("${commit}") outs+=("${out}")
 done 3< "${queue}"
 
@@ -97,6 +134,10 @@ for i in "${!lines[@]}"; do
     echo "cloning ${checkout} at ${commit:0:12} into ${dir}"
     mkdir -p "$(dirname "${dir}")"
     git clone -q --no-checkout "${checkout}" "${dir}" && git -C "${dir}" checkout -q "${commit}"
+  fi
+  if [[ "${sweep}" == exec ]]; then
+    run_exec "${dir}" "${commit}" "${out}" "${options#* }"
+    continue
   fi
   if [[ ! -f "${dir}/${sweep}" ]]; then
     echo "copying ${sweep} from ${checkout} (not in ${commit:0:12}; untracked)"

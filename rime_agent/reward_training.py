@@ -71,7 +71,7 @@ class EpochStats:
     flipped: int
     """Samples trained on with the flipped label."""
     accuracy: float
-    """Training accuracy on the labels trained on (hard labels only)."""
+    """Training accuracy on the labels trained on (hard labels only; NaN when there were none)."""
     loss: float
     """Mean minibatch loss."""
     batches: int
@@ -85,7 +85,7 @@ class SessionStats:
     epochs: int
     """Epochs run in this session."""
     accuracy: float
-    """Training accuracy of the last epoch on the labels trained on (hard labels only)."""
+    """Training accuracy of the last epoch on the labels trained on (hard labels only; NaN: none)."""
     loss: float
     """Mean minibatch loss of the last epoch."""
     used: np.ndarray
@@ -323,7 +323,7 @@ class RewardTrainer:
             c, k = losses.hard_accuracy((scored1 - scored0).detach(), y)
             correct, counted = correct + c, counted + k
             total_loss, batches = total_loss + float(member_loss.detach().mean()), batches + 1
-        accuracy = correct / counted if counted else 1.0
+        accuracy = correct / counted if counted else math.nan  # only ties: no evidence to stop on
         return accuracy, total_loss / batches, kept, batches
 
     def state_dict(self) -> dict[str, Any]:

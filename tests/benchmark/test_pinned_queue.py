@@ -104,3 +104,30 @@ def test_a_bad_line_stops_the_queue_before_anything_runs(checkout, tmp_path):
     assert edited.returncode == 2
     assert "has changed tracked files" in edited.stderr
     assert not (clone / "results").exists()
+
+
+def test_an_exec_line_runs_the_clones_code_resumes_a_folder_and_is_skipped_once_its_file_is_here(
+    checkout, tmp_path
+):
+    head = _git("rev-parse", "HEAD", cwd=checkout)
+    pinned = tmp_path / "pinned"
+    clone = pinned / head[:12]
+    where = "python -c 'import pbrl_envs, sys; print(pbrl_envs.__file__, sys.prefix)' > out/where.txt"
+    (checkout / "out/log").mkdir(parents=True)
+    (checkout / "out/log/runs.txt").write_text("run 1\n")  # an earlier session's part of the work
+    queue = f"{head} exec out/where.txt mkdir -p out && {where}\n"
+    ran = _queue(checkout, queue + f"{head} exec out/log echo run 2 >> out/log/runs.txt\n", pinned)
+    assert ran.returncode == 0, ran.stderr
+    module, prefix = (checkout / "out/where.txt").read_text().split()
+    assert module == f"{clone}/pbrl_envs/__init__.py" and prefix == str(VENV)  # the clone's code, the venv
+    assert (checkout / "out/log/runs.txt").read_text() == "run 1\nrun 2\n"  # seeded, resumed, copied back
+    (checkout / "out/where.txt").write_text("kept\n")
+    again = _queue(checkout, queue, pinned)
+    assert "done before: out/where.txt" in again.stdout
+    assert (checkout / "out/where.txt").read_text() == "kept\n"
+    bad = _queue(checkout, f"{head} exec /tmp/x.json python x.py\n", pinned)
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == (
+        f"pinned_queue: {checkout}/queue.txt:1: an exec line is PIN exec OUTPUT COMMAND (OUTPUT relative "
+        "to the clone)"
+    )

@@ -116,6 +116,16 @@ def test_equal_labels_train_with_soft_targets_and_are_never_flipped():
     assert np.isfinite(stats.loss)
 
 
+def test_a_session_of_equal_labels_only_has_no_accuracy_and_never_stops_early():
+    data, _ = synthetic(64)
+    data.labels[:] = 0.5
+    off = Discriminator(use_lower=False, use_upper=False)
+    t = trainer(off, stop_accuracy=0.0, min_epochs=2, max_epochs=6)
+    stats = t.train_session(data)
+    assert np.isnan(stats.accuracy)
+    assert stats.epochs == 6
+
+
 @pytest.mark.parametrize("loss", ["mae", "tce", "label_smoothing"])
 def test_robust_losses_train(loss):
     data, _ = synthetic(128)
