@@ -17,7 +17,8 @@
 # environment (the venv's bin first on PATH). OUTPUT is the file or folder the command writes, relative to
 # the clone: a file that this checkout already has means the line is done and it is skipped; a folder is
 # copied into the clone first (the command is expected to resume from it, as reward_robustness.py does);
-# after the command, OUTPUT is copied into this checkout.
+# after the command, OUTPUT is copied into this checkout. A command that a session's end cuts short keeps
+# its finished part in the clone only: copy it by hand before the session ends (cp -R CLONE/OUTPUT/. OUTPUT/).
 #
 #   f4c9cab exec benchmarks/results/agent_overhead_official.json python benchmarks/agent_overhead.py --out benchmarks/results/agent_overhead_official.json
 #
