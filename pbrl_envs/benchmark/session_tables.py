@@ -156,7 +156,8 @@ def timing_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> 
         "part; parts no cell spent time in are left out), `other` what they leave out (the loop, "
         "logging), and `runner eval`, the runner's evaluation episodes, which run inside the training "
         "env's steps (rime_agent counts them in its `env_steps`). \"–\": the algorithm reports no parts "
-        "(or its cells are from a commit before they were recorded).",
+        "(or its cells are from a commit before they were recorded). Minutes depend on the machine that "
+        "ran a cell, which may differ between sessions: compare the shares, or cells run side by side.",
         ["env", "algo", "cells", "minutes", *columns], rows,
     )  # fmt: skip
 
