@@ -72,6 +72,12 @@ sweep_out() {  # TEXT OPTIONS...
   "${venv}/bin/python" -c 'import sys, tomllib; print(tomllib.loads(sys.stdin.read())["out"])' <<< "${text}"
 }
 
+# COMMAND run in the clone DIR with its code first on PYTHONPATH, the venv first on PATH, one thread.
+in_clone() {  # DIR COMMAND...
+  local dir=$1; shift
+  (cd "${dir}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${dir}" PATH="${venv}/bin:${PATH}" "$@" < /dev/null)
+}
+
 # An exec line: skipped if its OUTPUT file is here already; a folder is seeded into the clone; copied back.
 run_exec() {  # DIR COMMIT OUTPUT COMMAND
   local dir=$1 commit=$2 output=$3 script=$4
@@ -80,8 +86,7 @@ run_exec() {  # DIR COMMIT OUTPUT COMMAND
     mkdir -p "${dir}/${output}" && cp -R "${checkout}/${output}/." "${dir}/${output}/"
   fi
   echo "$(date -u +%FT%TZ) ${dir} @ ${commit:0:12}: exec ${script}"
-  (cd "${dir}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${dir}" PATH="${venv}/bin:${PATH}" \
-    bash -c "${script}" < /dev/null) || echo "pinned_queue: exec ${script} ended with $?"
+  in_clone "${dir}" bash -c "${script}" || echo "pinned_queue: exec ${script} ended with $?"
   if [[ -e "${dir}/${output}" ]]; then
     mkdir -p "$(dirname "${checkout}/${output}")"
     if [[ -d "${dir}/${output}" ]]; then
@@ -153,8 +158,7 @@ for i in "${!lines[@]}"; do
   fi
   echo "$(date -u +%FT%TZ) ${dir} @ ${commit:0:12}: ${line}"
   # shellcheck disable=SC2086  # the options are split into words on purpose
-  (cd "${dir}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${dir}" \
-    "${venv}/bin/pbrl-bench" run --sweep "${sweep}" ${options} --quiet < /dev/null) \
+  in_clone "${dir}" "${venv}/bin/pbrl-bench" run --sweep "${sweep}" ${options} --quiet \
     || echo "pinned_queue: ${line} ended with $?"
   if [[ "${out}" != /* && -d "${cells}/cells" ]]; then
     "${here}/sync_cells.sh" "${cells}" "${checkout}/${out}"
