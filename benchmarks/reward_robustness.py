@@ -335,8 +335,35 @@ def plot(
     plt.close(fig)
 
 
-def main() -> None:
-    """Parse the options, run the grid, write the outputs."""
+def invalid_options(args: argparse.Namespace) -> str | None:
+    """What is wrong with the parsed options: one line naming the value and what is allowed, or None."""
+    if args.merge:
+        missing = [str(d) for d in args.merge if not (d / "results.json").is_file()]
+        return f"--merge: no results.json in {', '.join(missing)}" if missing else None
+    unknown = [t for t in args.tasks if t not in pbrl_envs.TASKS]
+    if unknown:
+        return f"--tasks: unknown {', '.join(unknown)}; allowed: the tasks of pbrl_envs.TASKS, e.g. Hammer"
+    if any(not 0.0 <= e <= 1.0 for e in args.eps):
+        return f"--eps: {', '.join(str(e) for e in args.eps if not 0.0 <= e <= 1.0)} outside [0, 1]"
+    least = {"labels": 1, "per_session": 1, "hidden": 1, "held_out_pairs": 1, "threads": 1, "episodes": 3}
+    least |= {"max_epochs": 1, "min_epochs": 1, "seeds": 0}
+    for name, minimum in least.items():
+        values = getattr(args, name)
+        for value in values if isinstance(values, list) else [values]:
+            if value is not None and value < minimum:
+                why = " (every third episode is held out)" if name == "episodes" else ""
+                return f"--{name.replace('_', '-')} {value}: at least {minimum}{why}"
+    if args.per_session > args.labels:
+        return f"--per-session {args.per_session} exceeds --labels {args.labels}"
+    if args.noise < 0 or args.clear_gap < 0:
+        return f"--noise {args.noise} and --clear-gap {args.clear_gap}: both must be >= 0"
+    if None not in (args.max_epochs, args.min_epochs) and args.min_epochs > args.max_epochs:
+        return f"--min-epochs {args.min_epochs} exceeds --max-epochs {args.max_epochs}"
+    return None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The script's options."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", default=list(pbrl_envs.PAPER_TASKS))
     parser.add_argument("--eps", nargs="+", type=float, default=[0.0, 0.1, 0.2, 0.3, 0.4])
@@ -376,7 +403,15 @@ def main() -> None:
         default=None,
         help="only combine the results of earlier runs (e.g. one per task group) into --out",
     )
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    """Parse the options, run the grid, write the outputs."""
+    args = build_parser().parse_args()
+    problem = invalid_options(args)
+    if problem:
+        raise SystemExit(f"reward_robustness.py: error: {problem}")
     if args.merge:
         parts = [json.loads((d / "results.json").read_text()) for d in args.merge]
         command = " && ".join(p["command"] for p in parts)
