@@ -345,8 +345,8 @@ def invalid_options(args: argparse.Namespace) -> str | None:
         return f"--tasks: unknown {', '.join(unknown)}; allowed: the tasks of pbrl_envs.TASKS, e.g. Hammer"
     if any(not 0.0 <= e <= 1.0 for e in args.eps):
         return f"--eps: {', '.join(str(e) for e in args.eps if not 0.0 <= e <= 1.0)} outside [0, 1]"
-    least = {"labels": 1, "per_session": 1, "hidden": 1, "held_out_pairs": 1, "threads": 1, "episodes": 3}
-    least |= {"max_epochs": 1, "min_epochs": 1, "seeds": 0}
+    least = {"labels": 1, "per_session": 1, "hidden": 1, "held_out_pairs": 1, "threads": 1, "episodes": 3,
+             "max_epochs": 1, "min_epochs": 1, "seeds": 0}  # fmt: skip
     for name, minimum in least.items():
         values = getattr(args, name)
         for value in values if isinstance(values, list) else [values]:
