@@ -171,7 +171,8 @@ def final_stats(cell: Path) -> dict[str, Any]:
     losses = list(logged_losses(cell).values())
     record = json.loads((cell / "record.json").read_text())
     return {
-        "sweep": cell.parent.parent.name, "cell": cell.name, "algo": meta["config"]["algo"], "env_id": meta["env_id"], "seed": meta["seed"],
+        "sweep": cell.parent.parent.name, "cell": cell.name, "algo": meta["config"]["algo"],
+        "env_id": meta["env_id"], "seed": meta["seed"],
         "final": record["final"], "epochs": len(losses),
         "epochs_at_ln2": sum(abs(x - math.log(2)) < 1e-3 for x in losses),
         "members": member_stats(model, data),
