@@ -32,6 +32,7 @@ import torch
 
 import pbrl_envs  # noqa: F401  (registers the ids)
 from pbrl_envs import AlgorithmConfig
+from pbrl_envs.benchmark.overhead import OVERHEAD_TARGET
 from pbrl_envs.benchmark.sac import TrueRewardSAC
 from rime_agent import RIME, RIMEConfig
 from rime_agent.presets import resolve
@@ -121,7 +122,8 @@ def main() -> None:
         f"{torch.get_num_threads()}, {'in parallel' if args.parallel else 'one after the other'}"
     )
     print(f"  SB3 SAC   {sac_seconds:8.1f} s")
-    print(f"  {args.algo:<9} {rime_seconds:8.1f} s   ratio {rime_seconds / sac_seconds:.3f} (target <= 1.25)")
+    ratio = rime_seconds / sac_seconds
+    print(f"  {args.algo:<9} {rime_seconds:8.1f} s   ratio {ratio:.3f} (target <= {OVERHEAD_TARGET})")
     print("  where the RIME run's time went:")
     for name, seconds in parts.items():
         print(f"    {name:<26} {seconds:8.2f} s  {100 * seconds / rime_seconds:5.1f} %")

@@ -6,6 +6,7 @@ r"""``pbrl-bench``: run a sweep, see its state, write its report, list the algor
     pbrl-bench status results/DIR
     pbrl-bench report results/DIR
     pbrl-bench report results/DIR --with results/REUSED --with before=results/OLD
+    pbrl-bench report results/DIR --overhead before=results/OLD.json --overhead results/NEW.json
     pbrl-bench list                                   # each algorithm, with its one-line description
 
 A sweep file holds the same keys as the ``run`` options (``algos``, ``envs``, ``seeds``, ``preset``,
@@ -84,6 +85,10 @@ def _parser() -> argparse.ArgumentParser:
         "--with", dest="include", action="append", default=[], metavar="[TAG=]DIR",
         help="another sweep folder whose records join OUT's (a reused row); TAG=DIR names its algorithms "
         "'algo (TAG)', to set two versions side by side; repeatable",
+    )  # fmt: skip
+    report.add_argument(
+        "--overhead", action="append", default=[], metavar="[TAG=]FILE",
+        help="a benchmarks/agent_overhead.py --out file, shown against the 1.25 target; repeatable",
     )  # fmt: skip
     commands.add_parser("list", help="the registered algorithms")
     return parser
@@ -222,7 +227,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for folder in [args.out, *(source(spec)[0] for spec in args.include)]:
                 for record, problem in read_records(folder)[1].items():
                     print(f"pbrl-bench: left out {record}: {problem}", file=sys.stderr)
-            path = write_report(args.out, seed=args.seed, include=args.include)
+            path = write_report(args.out, seed=args.seed, include=args.include, overhead=args.overhead)
             print(f"wrote {path}")
             return 0
         return _list()

@@ -19,6 +19,8 @@ What it holds:
   the later sessions' (labels flipped, net labels corrected);
 - where a cell's wall-clock goes: minutes per cell, the runner's evaluation, and the parts an algorithm
   reports in ``diagnostics()["seconds"]`` (rime_agent: SAC updates, reward training, env steps, queries, ...);
+- given ``benchmarks/agent_overhead.py`` measurements, an agent's wall-clock against SAC's on the true
+  reward, against the 1.25 target (:mod:`pbrl_envs.benchmark.overhead`);
 - each PbRL algorithm's final score as a share of the true-reward upper bound (``sac``) of its task at
   the same step;
 - the paper's numbers next to ours for the cells it reports, with the difference in scale spelled out;
@@ -40,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from pbrl_envs.benchmark.markdown import section
+from pbrl_envs.benchmark.overhead import overhead_table, read_overhead
 from pbrl_envs.benchmark.paper import (
     MAIN_TABLE_ERROR_RATES,
     paper_average,
@@ -76,7 +79,11 @@ def _group(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[M
 
 
 def write_report(
-    out: str | Path, seed: int = 0, repetitions: int = 2000, include: Sequence[str | Path] = ()
+    out: str | Path,
+    seed: int = 0,
+    repetitions: int = 2000,
+    include: Sequence[str | Path] = (),
+    overhead: Sequence[str | Path] = (),
 ) -> Path:
     """Write ``out/report.md``, ``out/curves.png`` and ``out/final_vs_error_rate.png``; returns the report.
 
@@ -90,12 +97,17 @@ def write_report(
         include: Other sweep folders whose records join ``out``'s (a row run once and reused, such as
             Walker-walk's cells in a four-task grid), each ``DIR`` or ``TAG=DIR``. A tag names that folder's
             algorithms ``algo (TAG)``: two versions of an algorithm side by side, before and after a change.
+        overhead: ``benchmarks/agent_overhead.py --out`` files, each ``FILE`` or ``TAG=FILE``, shown in the
+            agent-overhead section (:mod:`pbrl_envs.benchmark.overhead`), named by their tag or file name.
 
     Raises:
-        FileNotFoundError: If ``out`` holds no finished cell, or an included folder does not exist.
-        ValueError: If two folders hold a cell of the same algorithm, env and seed (tag one of them).
+        FileNotFoundError: If ``out`` holds no finished cell, or an included folder or overhead file does
+            not exist.
+        ValueError: If two folders hold a cell of the same algorithm, env and seed (tag one of them), or an
+            overhead file is not a measurement.
     """
     out = Path(out)
+    overheads = _overheads(overhead)
     records, left_out, order, sources = _gather(out, include)
     if not records:
         raise FileNotFoundError(f"{out} holds no finished cell (cells/*/record.json)")
@@ -117,6 +129,7 @@ def write_report(
     lines += threshold_table(groups, envs, algos)
     lines += first_session_flips_table(groups, envs, algos)
     lines += timing_table(groups, envs, algos)
+    lines += overhead_table(overheads)
     lines += _upper_bound_table(groups, envs, algos)
     lines += _paper_table(groups)
     lines += _paper_average_table(groups)
@@ -144,13 +157,28 @@ def source(spec: str | Path) -> tuple[Path, str | None]:
         FileNotFoundError: If the folder does not exist.
         ValueError: If the tag is empty.
     """
-    text = str(spec)
-    tag, folder = (None, text) if "=" not in text or Path(text).is_dir() else text.split("=", 1)
-    if tag is not None and not tag.strip():
-        raise ValueError(f"empty tag in {text!r}; give DIR or TAG=DIR")
-    if not Path(folder).is_dir():
+    folder, tag = _tagged(spec, "DIR")
+    if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such sweep folder to include (give DIR or TAG=DIR)")
-    return Path(folder), tag
+    return folder, tag
+
+
+def _tagged(spec: str | Path, what: str) -> tuple[Path, str | None]:
+    """``(path, tag)`` of ``PATH`` or ``TAG=PATH`` (a path that exists as written has no tag)."""
+    text = str(spec)
+    tag, path = (None, text) if "=" not in text or Path(text).exists() else text.split("=", 1)
+    if tag is not None and not tag.strip():
+        raise ValueError(f"empty tag in {text!r}; give {what} or TAG={what}")
+    return Path(path), tag
+
+
+def _overheads(specs: Sequence[str | Path]) -> list[tuple[str, dict[str, Any]]]:
+    """``(name, measurement)`` of each ``FILE`` or ``TAG=FILE`` (named by its tag, else its file name)."""
+    measurements = []
+    for spec in specs:
+        path, tag = _tagged(spec, "FILE")
+        measurements.append((tag or path.name, read_overhead(path)))
+    return measurements
 
 
 def _gather(

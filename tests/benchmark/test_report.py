@@ -162,6 +162,55 @@ def test_a_report_joins_the_records_of_other_folders_tagged_or_as_they_are(tmp_p
     assert "| rime | rime (old) |" in (grid / "report.md").read_text()
 
 
+def overhead_file(path: Path, sac: float, agent: float, parts: dict | None = None) -> Path:
+    """An ``agent_overhead.py --out`` file with the given seconds."""
+    data = {"command": "python benchmarks/agent_overhead.py", "env": "PbRL/Walker-walk-mistake0.3-v0",
+            "algo": "rime", "steps": 120000, "sac_seconds": sac, "rime_seconds": agent}  # fmt: skip
+    path.write_text(json.dumps(data if parts is None else {**data, "parts_seconds": parts}))
+    return path
+
+
+def test_the_agent_overhead_against_sac_and_its_target(tmp_path, capsys):
+    write_cells(tmp_path, "rime", "mistake0.3", [700.0, 500.0])
+    before = overhead_file(tmp_path / "old.json", 1000.0, 1200.0)  # an older file: no parts recorded
+    parts = {"sac_updates": 1700.0, "reward_training": 455.0, "knn": 40.0, "queries": 11.0, "env_steps": 64.0}
+    after = overhead_file(tmp_path / "official.json", 1900.0, 2470.0, parts)
+    text = write_report(tmp_path, repetitions=20, overhead=[f"before={before}", after]).read_text()
+    assert row(text, "Agent overhead", "| before |") == (
+        "| before | PbRL/Walker-walk-mistake0.3-v0 | rime | 120,000 | 1000 | 1200 | 1.200 | – |"
+    )
+    # 2470 / 1900 = 1.3 is over the target; the four largest parts, as shares of the agent's 2470 s.
+    assert row(text, "Agent overhead", "| official.json |") == (
+        "| official.json | PbRL/Walker-walk-mistake0.3-v0 | rime | 120,000 | 1900 | 2470 | **1.300** (over "
+        "1.25) | sac_updates 1700 (69%), reward_training 455 (18%), env_steps 64 (3%), knn 40 (2%) |"
+    )
+    assert "Agent overhead" not in write_report(tmp_path, repetitions=20).read_text()
+    # Bad files are refused, naming the file and the fault, and the report already there is left as it is.
+    written = (tmp_path / "report.md").read_text()
+    bad = tmp_path / "bad.json"
+    cases = {
+        "{not json": f"{bad} is not JSON",
+        "[1, 2]": f"{bad} holds a list; an agent_overhead.py --out file holds an object",
+        json.dumps({"env": "e", "algo": "rime", "steps": 10, "sac_seconds": 1.0}):
+            "field 'rime_seconds' is None",
+        json.dumps({"env": "e", "algo": "rime", "steps": 10, "sac_seconds": 0, "rime_seconds": 1.0}):
+            "sac_seconds is 0; it must be a positive number of seconds",
+        json.dumps({"env": "e", "algo": "rime", "steps": 10, "sac_seconds": 1.0, "rime_seconds": 2.0,
+                    "parts_seconds": {"knn": "slow"}}): "parts_seconds is {'knn': 'slow'}",
+    }  # fmt: skip
+    for content, message in cases.items():
+        bad.write_text(content)
+        assert cli.main(["report", str(tmp_path), "--overhead", str(bad)]) == 2
+        assert message in capsys.readouterr().err
+    assert cli.main(["report", str(tmp_path), "--overhead", str(tmp_path / "nowhere.json")]) == 2
+    assert "nowhere.json: no such overhead file (give FILE or TAG=FILE)" in capsys.readouterr().err
+    assert cli.main(["report", str(tmp_path), "--overhead", f"={after}"]) == 2
+    assert f"empty tag in '={after}'; give FILE or TAG=FILE" in capsys.readouterr().err
+    assert (tmp_path / "report.md").read_text() == written
+    assert cli.main(["report", str(tmp_path), "--overhead", f"new={after}"]) == 0
+    assert "| new | PbRL/Walker-walk-mistake0.3-v0 |" in (tmp_path / "report.md").read_text()
+
+
 def test_the_first_sessions_flips_against_the_later_ones(tmp_path):
     sessions = [
         [{"labels": 100, "flipped_frac": 0.1, "flip_accuracy": 0.5},  # 10 flips, 5 right: net 0
