@@ -27,6 +27,7 @@ from typing import Any
 
 from pbrl_envs import __version__
 from pbrl_envs.benchmark.cell import PRESET_SCHEDULES, Cell, RunPlan
+from pbrl_envs.benchmark.overhead import OVERHEAD_TARGET
 from pbrl_envs.benchmark.records import read_record
 from pbrl_envs.benchmark.settings import check_settings
 from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds, read_records, recorded_cells
@@ -88,7 +89,8 @@ def _parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     report.add_argument(
         "--overhead", action="append", default=[], metavar="[TAG=]FILE",
-        help="a benchmarks/agent_overhead.py --out file, shown against the 1.25 target; repeatable",
+        help=f"a benchmarks/agent_overhead.py --out file, shown against the {OVERHEAD_TARGET} target; "
+        "repeatable",
     )  # fmt: skip
     commands.add_parser("list", help="the registered algorithms")
     return parser

@@ -1,8 +1,9 @@
 """The report's agent-overhead section: a PbRL agent's wall-clock against SAC's on the true reward.
 
 The measurements come from ``benchmarks/agent_overhead.py --out FILE`` (a RIME-pipeline run and SB3 SAC on
-the true reward, the same preset's networks and steps, side by side), one JSON file each; a report takes
-them with ``pbrl-bench report DIR --overhead [TAG=]FILE`` (repeatable: before and after a change).
+the true reward, the same preset's networks and steps, side by side with ``--parallel``), one JSON file
+each; a report takes them with ``pbrl-bench report DIR --overhead [TAG=]FILE`` (repeatable: before and
+after a change).
 
 Example:
     >>> row = overhead_row("after", {"env": "PbRL/Walker-walk-mistake0.3-v0", "algo": "rime",
