@@ -29,7 +29,9 @@
 # Every line is checked before the first sweep starts (the pin, the clone, the sweep file and its `out`); a
 # bad line stops the queue with one line naming it, and nothing has run. Then, for each line:
 #   1. the folders of the sweep's unfinished cells in the clone (no record.json: killed with a session) are
-#      deleted, so that no commit's runner can reuse a killed attempt's work folder (f4c9cab appends to it;
+#      kept where the pin's runner continues a killed cell from its checkpoint (RESUMES_KILLED_CELLS in
+#      pbrl_envs/benchmark/cell.py), so a cell longer than a session finishes over several; at older pins
+#      they are deleted, so that no runner reuses a killed attempt's work folder (f4c9cab appends to it;
 #      later commits set it aside);
 #   2. the sweep's cells finished in this checkout (the committed results) are copied into the clone, so
 #      that a fresh clone never runs a finished cell again (the runner skips finished cells);
@@ -73,6 +75,9 @@ sweep_out() {  # TEXT OPTIONS...
 }
 
 # COMMAND run in the clone DIR with its code first on PYTHONPATH, the venv first on PATH, one thread.
+# Whether a clone's runner continues a killed cell from its checkpoint (pbrl_envs.benchmark.cell says so).
+resumes='import sys, pbrl_envs.benchmark.cell as c; sys.exit(not getattr(c, "RESUMES_KILLED_CELLS", False))'
+
 in_clone() {  # DIR COMMAND...
   local dir=$1; shift
   (cd "${dir}" && MUJOCO_GL=egl OMP_NUM_THREADS=1 PYTHONPATH="${dir}" PATH="${venv}/bin:${PATH}" "$@" < /dev/null)
@@ -150,9 +155,13 @@ for i in "${!lines[@]}"; do
     mkdir -p "$(dirname "${dir}/${sweep}")" && cp "${checkout}/${sweep}" "${dir}/${sweep}"
   fi
   [[ "${out}" == /* ]] && cells=${out} || cells=${dir}/${out}
-  for cell in "${cells}"/cells/*/; do
-    [[ -d "${cell}" && ! -f "${cell}/record.json" ]] && { echo "removing unfinished ${cell}"; rm -rf "${cell}"; }
-  done
+  if in_clone "${dir}" "${venv}/bin/python" -c "${resumes}" 2>/dev/null; then
+    echo "keeping unfinished cells: ${commit:0:12}'s runner continues them from their checkpoints"
+  else
+    for cell in "${cells}"/cells/*/; do
+      [[ -d "${cell}" && ! -f "${cell}/record.json" ]] && { echo "removing unfinished ${cell}"; rm -rf "${cell}"; }
+    done
+  fi
   if [[ "${out}" != /* && -d "${checkout}/${out}/cells" ]]; then
     "${here}/sync_cells.sh" --missing "${checkout}/${out}" "${cells}"
   fi

@@ -37,6 +37,11 @@ from pbrl_envs.benchmark.cell import provenance, write_json
 ROOT = Path(__file__).resolve().parents[1]
 TIMING = ("seconds", "per_second", "started", "finished", "environment", "host")
 """Keys left out of the comparison: wall-clock and where the run ran."""
+RESUME = ("checkpoint_every", "resumed", "resume_refused")
+"""Keys of the runner's resume bookkeeping (a later commit has them, an earlier may not), also left out:
+how often a cell checkpoints changes nothing it computes, which this comparison then shows (the later
+commit's short cells checkpoint, the earlier one's may not), and tests/benchmark/test_cell_resume.py shows
+a resumed cell's record equal to an uninterrupted one's."""
 
 RESOLVE = """
 import dataclasses, json, sys
@@ -58,9 +63,10 @@ print(json.dumps(out, default=str))
 
 
 def without_timing(value: Any) -> Any:
-    """``value`` with every key that names a timing (:data:`TIMING`) left out, recursively."""
+    """``value`` with every key that names a timing (:data:`TIMING`) or resume bookkeeping left out."""
     if isinstance(value, dict):
-        return {k: without_timing(v) for k, v in value.items() if not any(t in k for t in TIMING)}
+        kept = {k: v for k, v in value.items() if not any(t in k for t in TIMING) and k not in RESUME}
+        return {k: without_timing(v) for k, v in kept.items()}
     if isinstance(value, list):
         return [without_timing(v) for v in value]
     return value

@@ -19,6 +19,7 @@ from pbrl_envs import teachers
 from pbrl_envs.atomic import atomic_path
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, PbRLAlgorithm
 from pbrl_envs.env import PbRLEnv
+from pbrl_envs.env_state import StatefulWrapper, load_env_state, save_env_state
 from pbrl_envs.evaluation import METRICS, Evaluator, is_success_metric
 from pbrl_envs.extras import MissingExtra
 from pbrl_envs.extras import require as require_extra
@@ -50,16 +51,19 @@ __all__ = [
     "Protocol",
     "ScriptedTeacher",
     "Segment",
+    "StatefulWrapper",
     "TaskSpec",
     "TeacherConfig",
     "atomic_path",
     "call_each",
     "env_id",
     "is_success_metric",
+    "load_env_state",
     "make_teacher",
     "protocol_for",
     "query_each",
     "require_extra",
+    "save_env_state",
     "tasks",
     "teachers",
 ]

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import json
 import math
 import time
 from collections.abc import Callable
@@ -242,6 +243,34 @@ class RIME:
         if folder is not None:
             load_checkpoint(agent, folder)
         return agent
+
+    def resume_from_checkpoint(self) -> int | None:
+        """Continue this agent's run directory from its latest checkpoint, if it holds one; its step.
+
+        For an agent built as the run was (the benchmark runner rebuilds a killed cell's agent this way):
+        the run directory's ``config.json`` must name the same env, seed and config, else it is refused.
+        ``None`` (and nothing changed) when there is no run directory or no complete checkpoint in it.
+        Then call :meth:`learn`, which continues the logs from the checkpoint's step.
+
+        Raises:
+            ValueError: The run directory belongs to another run (the message names the field), or a
+                file of the checkpoint is missing or damaged (the message names it).
+        """
+        folder = None if self.run_path is None else latest_checkpoint(self.run_path)
+        if folder is None or self.run_path is None:
+            return None
+        path = self.run_path / "config.json"
+        try:
+            saved = json.loads(path.read_text())
+        except (OSError, ValueError) as error:
+            raise ValueError(f"{path} cannot be read ({type(error).__name__}): not a run directory") from None
+        mine = {"env_id": self.env_id, "env_kwargs": self.env_kwargs, "seed": self.seed}
+        mine["config"] = self.config.to_dict()
+        for key, value in json.loads(json.dumps(mine, default=list)).items():
+            if not isinstance(saved, dict) or saved.get(key) != value:
+                raise ValueError(f"{path} is another run's (its {key} differs from this agent's)")
+        load_checkpoint(self, folder)
+        return self.step
 
     # ------------------------------------------------------------------------------------- steps
     def _collect(self) -> None:

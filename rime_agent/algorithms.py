@@ -58,6 +58,7 @@ def _factory(name: str) -> Callable[..., RIME]:
         return RIME(env, rime_config, seed=seed, **kwargs)
 
     make.__name__ = name.replace("-", "_").replace("+", "_")
+    make.resumable = True  # type: ignore[attr-defined]  (the runner continues a killed cell's agent)
     make.description = ALGORITHMS[name].description  # type: ignore[attr-defined]  (pbrl-bench list)
     make.__doc__ = f"""Build the ``{name}`` agent: {ALGORITHMS[name].description}.
 
@@ -65,8 +66,10 @@ def _factory(name: str) -> Callable[..., RIME]:
     :class:`pbrl_envs.AlgorithmConfig`: then its preset's networks and training, with the run length,
     threads and device it gives, the budget, sessions and pre-training of its ``protocol`` (RIME's table's
     shorter unsupervised phase on Cheetah with warm start, the sessions unchanged), and its ``overrides``
-    (dotted ``section.field`` keys); RIME's own evaluation and periodic checkpoints are off (the runner
-    evaluates), and the run directory is the runner's ``work_dir``.
+    (dotted ``section.field`` keys); RIME's own evaluation is off (the runner evaluates), it checkpoints
+    every ``checkpoint_every`` steps (at the next episode end) with the runner's evaluation state, and the
+    run directory is the runner's ``work_dir``; the runner continues a killed cell from its checkpoint
+    (:meth:`RIME.resume_from_checkpoint`).
     """
     return make
 
@@ -75,7 +78,8 @@ def _runner_settings(config: AlgorithmConfig) -> dict[str, Any]:
     """The RIMEConfig fields that an :class:`AlgorithmConfig` from the benchmark runner decides."""
     return {
         "run.total_steps": config.total_steps, "run.threads": config.threads, "run.device": config.device,
-        "run.eval_every": 0, "run.checkpoint_every": 0, "run.progress_bar": False, "run.tensorboard": False,
+        "run.eval_every": 0, "run.checkpoint_every": config.checkpoint_every, "run.progress_bar": False,
+        "run.tensorboard": False,
     }  # fmt: skip
 
 

@@ -6,7 +6,9 @@ imports the agent): :class:`Checkpointed` names the attributes a checkpoint read
 A checkpoint folder holds ``meta.json`` (its step, sessions and labels), ``state.pt`` (networks,
 optimisers, discriminator, counters, RNG states; tensors and plain values only, so it loads with
 ``weights_only=True``), ``buffer.npz`` (the replay buffer), ``preferences.npz`` (the labelled pairs) and
-``env.npz``/``eval_env.npz``, written by the envs' own :meth:`pbrl_envs.PbRLEnv.save_state`. Restoring
+``env.npz``/``eval_env.npz``, written by the envs' own :meth:`pbrl_envs.PbRLEnv.save_state`, and the
+files of any wrapper of the training env that keeps run state (:func:`pbrl_envs.save_env_state`: the
+benchmark runner's evaluation schedule, so that a killed cell continues). Restoring
 the env's state, then resetting it without a seed, continues its run: step ids carry on and no query is
 charged twice.
 """
@@ -23,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from pbrl_envs.env_state import ENV_FILE, load_env_state, save_env_state
 from rime_agent.config import RIMEConfig
 from rime_agent.run_dir import RunDir
 from rime_agent.sac import load_sac_state, sac_state
@@ -133,7 +136,7 @@ def save_checkpoint(agent: Checkpointed, run: RunDir) -> None:
         torch.save(agent_state(agent), folder / "state.pt")
         np.savez(folder / "buffer.npz", **agent.buffer.state_dict())
         np.savez(folder / "preferences.npz", **agent.data.state_dict())
-        agent.pbrl.save_state(str(folder / "env.npz"))
+        save_env_state(agent.env, folder)  # env.npz, and any stateful wrapper's (the runner's evaluation)
         if agent.evaluator is not None:
             agent.evaluator.env.unwrapped.save_state(str(folder / "eval_env.npz"))
 
@@ -170,8 +173,8 @@ def load_checkpoint(agent: Checkpointed, folder: Path) -> None:
         agent.buffer.load_state_dict(dict(data))
     with _reading(folder / "preferences.npz"), np.load(folder / "preferences.npz") as data:
         agent.data.load_state_dict(dict(data))
-    with _reading(folder / "env.npz"):
-        agent.pbrl.load_state(str(folder / "env.npz"))
+    with _reading(folder / ENV_FILE):
+        load_env_state(agent.env, folder)
     agent.obs = None  # the next step resets the env without a seed, continuing its run
     if (folder / "eval_env.npz").exists():
         evaluator = agent.build_evaluator()
@@ -194,7 +197,7 @@ def _reading(path: Path) -> Iterator[None]:
         yield
     except Exception as error:  # noqa: BLE001  (see above; the file is named, the cause kept in one line)
         message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        if str(path) in message:
+        if str(path.parent) in message:  # it names the file already (this one, or a wrapper's beside it)
             raise ValueError(message) from None
         raise ValueError(f"checkpoint file {path} is damaged ({type(error).__name__}: {message})") from None
 

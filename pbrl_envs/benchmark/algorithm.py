@@ -28,6 +28,14 @@ records them (``steps``) next to those asked (``total_steps``); the report flags
 took more or fewer (on-policy learners such as PPO round up to whole rollouts: stop them at
 ``total_steps``, or expect the flag).
 
+**Resuming a killed cell** (optional). A factory with ``resumable = True`` builds agents that write
+checkpoints into ``config.work_dir`` at least every ``config.checkpoint_every`` steps, at points where they
+can continue exactly, saving the env they were given with :func:`pbrl_envs.save_env_state` (which holds the
+runner's evaluation state too), and that have ``resume_from_checkpoint() -> int | None``: restore the
+latest checkpoint of ``work_dir`` into the freshly built agent and return its step (``None``: none there;
+``ValueError``: refused). The runner then calls ``learn(total_steps)``, which must continue from that step.
+A killed cell of such an algorithm continues from its last checkpoint; any other starts again.
+
 Two optional methods add to the result record:
 
 - ``config_dict()``: the agent's fully resolved configuration, JSON-ready (recorded as
@@ -103,6 +111,8 @@ class AlgorithmConfig:
         protocol: The run's schedule: the env's protocol scaled to ``total_steps``
             (:meth:`pbrl_envs.Protocol.scaled`). The runner always sets it; :meth:`run_protocol` gives it
             for a config made by hand without one.
+        checkpoint_every: Env steps between checkpoints of a resumable algorithm (0: none); the runner
+            sets its evaluation interval. Checkpoints change nothing the run computes.
     """
 
     total_steps: int
@@ -112,6 +122,7 @@ class AlgorithmConfig:
     threads: int | None = 1
     device: str = "cpu"
     protocol: Protocol | None = None
+    checkpoint_every: int = 0
 
     def run_protocol(self, env: gym.Env) -> Protocol:
         """:attr:`protocol`, or where it is ``None``, ``env``'s protocol scaled to :attr:`total_steps`.
@@ -147,6 +158,11 @@ an ``int`` seed and an :class:`AlgorithmConfig`. A factory with ``reveals_reward
 def reveals_reward(factory: AlgorithmFactory) -> bool:
     """Whether ``factory`` trains on the true reward (an upper bound, never a PbRL result)."""
     return bool(getattr(factory, "reveals_reward", False))
+
+
+def resumable(factory: AlgorithmFactory) -> bool:
+    """Whether ``factory``'s agents continue a killed cell from a checkpoint (see the module docstring)."""
+    return bool(getattr(factory, "resumable", False))
 
 
 def optional_report(agent: Any, method: str) -> Mapping[str, Any] | None:

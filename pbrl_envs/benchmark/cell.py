@@ -28,7 +28,6 @@ import os
 import platform
 import shutil
 import subprocess
-import time
 import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -40,12 +39,16 @@ import gymnasium as gym
 import numpy as np
 
 from pbrl_envs.atomic import atomic_path
-from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, reveals_reward
+from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, resumable, reveals_reward
 from pbrl_envs.benchmark.registry import load_algorithm
 from pbrl_envs.benchmark.schedule import EvaluationSchedule
 from pbrl_envs.env import PbRLEnv, env_protocol
 from pbrl_envs.evaluation import Evaluator
 from pbrl_envs.protocol import Protocol
+
+RESUMES_KILLED_CELLS = True
+"""This runner continues a killed cell of a resumable algorithm from its checkpoint (:func:`run_cell`);
+``benchmarks/pinned_queue.sh`` asks a pin's clone for it before it decides to keep unfinished cells."""
 
 PRESET_SCHEDULES: Mapping[str, tuple[int | None, int | None, int | None]] = {
     "smoke": (2000, 1000, 2),
@@ -173,36 +176,31 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
     end (if the last step is not already a multiple), each time ``eval_episodes`` deterministic episodes
     on a separate env made with ``feedback_budget=0``.
 
-    The algorithm's ``work_dir`` is ``cell_dir/work``. A cell runs from the start every time, so a ``work``
-    folder left by an earlier attempt (killed, or failed and retried) is first moved to
-    ``cell_dir/earlier-attempt`` (replacing an older one): the algorithm starts from an empty folder, and
-    its logs and diagnostics are this attempt's only.
+    The algorithm's ``work_dir`` is ``cell_dir/work``. A resumable algorithm
+    (:func:`~pbrl_envs.benchmark.algorithm.resumable`) checkpoints there every ``eval_every`` steps, and a
+    ``work`` folder that an earlier, killed attempt left with a checkpoint of the same run is continued
+    from it: the record is the one an uninterrupted run writes, with ``resumed`` listing the steps
+    continued from. Otherwise (no checkpoint, another run's, or an algorithm that cannot resume) the
+    folder is first moved to ``cell_dir/earlier-attempt`` (replacing an older one) and the cell runs from
+    the start, its logs and diagnostics this attempt's only.
     """
-    started, wall = _now(), time.perf_counter()
     cell_dir = Path(cell_dir)
     cell_dir.mkdir(parents=True, exist_ok=True)
-    set_aside_earlier_attempt(cell_dir)
     factory = load_algorithm(cell.algo, root)
-    true_reward = reveals_reward(factory)
-    protocol = cell_protocol(cell.env_id, plan)
-    train_kwargs = {
-        "teacher_seed": teacher_seed(cell.seed),
-        **{k: v for k, v in plan.env_kwargs.items() if k not in ("protocol", "feedback_budget")},
-        "protocol": protocol, **({"reveal_reward": True} if true_reward else {}),
-    }  # fmt: skip
-    train_env = gym.make(cell.env_id, **train_kwargs)
-    pbrl = train_env.unwrapped
-    steps = protocol.total_steps
-    eval_env = gym.make(cell.env_id, **{**plan.env_kwargs, "feedback_budget": 0})
-    evaluator = Evaluator(eval_env, protocol.metric, eval_seed(cell.seed))
-    env = EvaluationSchedule(train_env, evaluator, protocol.eval_every, protocol.eval_episodes)
-    config = AlgorithmConfig(
-        total_steps=steps, preset=plan.preset, overrides=dict(plan.overrides.get(cell.algo, {})),
-        work_dir=str(cell_dir / "work"), threads=plan.threads, device=plan.device, protocol=protocol,
-    )  # fmt: skip
-    agent = factory(env, cell.seed, config)
-    env.attach(lambda obs: agent.predict(obs, deterministic=True))
-    env.evaluate_now()
+    earlier, resumes = (cell_dir / "work").exists(), resumable(factory)
+    if earlier and not resumes:
+        set_aside_earlier_attempt(cell_dir)
+    run, refused = _CellRun.build(cell, plan, cell_dir, factory), None
+    if earlier and resumes:
+        refused = run.resume()
+        if refused is not None:
+            run.close()
+            set_aside_earlier_attempt(cell_dir)
+            run = _CellRun.build(cell, plan, cell_dir, factory)
+    env, agent, pbrl, protocol, config = run.env, run.agent, run.pbrl, run.protocol, run.config
+    true_reward, steps = run.true_reward, protocol.total_steps
+    if not env.resumes:
+        env.evaluate_now()
     agent.learn(steps)
     if env.curve[-1][0] != env.steps:
         env.evaluate_now()
@@ -229,15 +227,63 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
         "resolved_config": optional_report(agent, "config_dict"),
         "protocol": dataclasses.asdict(protocol),
         "diagnostics": optional_report(agent, "diagnostics"),
-        "seconds": {"total": time.perf_counter() - wall, "eval": env.eval_seconds},
-        "started": started,
+        "seconds": {"total": env.elapsed(), "eval": env.eval_seconds},
+        "resumed": env.resumes,
+        "resume_refused": refused,
+        "started": env.started,
         "finished": _now(),
         "environment": provenance(),
     }
-    for e in (train_env, evaluator.env):
-        e.close()
+    run.close()
     write_json(cell_dir / "record.json", record)
     return record
+
+
+@dataclass
+class _CellRun:
+    """A cell's envs, evaluation schedule and agent, built the same way for a first and a resumed attempt."""
+
+    agent: Any
+    env: EvaluationSchedule
+    pbrl: PbRLEnv
+    protocol: Protocol
+    config: AlgorithmConfig
+    true_reward: bool
+
+    @classmethod
+    def build(cls, cell: Cell, plan: RunPlan, cell_dir: Path, factory: Any) -> _CellRun:
+        true_reward = reveals_reward(factory)
+        protocol = cell_protocol(cell.env_id, plan)
+        train_kwargs = {
+            "teacher_seed": teacher_seed(cell.seed),
+            **{k: v for k, v in plan.env_kwargs.items() if k not in ("protocol", "feedback_budget")},
+            "protocol": protocol, **({"reveal_reward": True} if true_reward else {}),
+        }  # fmt: skip
+        train_env = gym.make(cell.env_id, **train_kwargs)
+        eval_env = gym.make(cell.env_id, **{**plan.env_kwargs, "feedback_budget": 0})
+        evaluator = Evaluator(eval_env, protocol.metric, eval_seed(cell.seed))
+        env = EvaluationSchedule(train_env, evaluator, protocol.eval_every, protocol.eval_episodes)
+        config = AlgorithmConfig(
+            total_steps=protocol.total_steps, preset=plan.preset,
+            overrides=dict(plan.overrides.get(cell.algo, {})), work_dir=str(cell_dir / "work"),
+            threads=plan.threads, device=plan.device, protocol=protocol,
+            checkpoint_every=protocol.eval_every if resumable(factory) else 0,
+        )  # fmt: skip
+        agent = factory(env, cell.seed, config)
+        env.attach(lambda obs: agent.predict(obs, deterministic=True))
+        return cls(agent, env, train_env.unwrapped, protocol, config, true_reward)
+
+    def resume(self) -> str | None:
+        """Continue from the agent's checkpoint in ``work``; why not (``None``: continued)."""
+        try:
+            step = self.agent.resume_from_checkpoint()
+        except ValueError as error:
+            return str(error)
+        return "no complete checkpoint in the earlier attempt's work folder" if step is None else None
+
+    def close(self) -> None:
+        self.env.close()
+        self.env.evaluator.env.close()
 
 
 def labels_used(pbrl: PbRLEnv) -> dict[str, int]:

@@ -14,18 +14,31 @@ Example:
     ...         _ = env.reset()
     >>> env.steps, [step for step, _ in env.curve]
     (100, [50, 100])
+
+Its state (the curve so far, the step count, the evaluation env's run, the run's seconds so far) is saved
+with the algorithm's checkpoints (:func:`pbrl_envs.save_env_state` finds it in the wrapper chain), so a
+killed cell continues where its algorithm's last checkpoint stopped.
 """
 
 from __future__ import annotations
 
+import datetime
+import json
+import math
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from pbrl_envs.atomic import atomic_path
 from pbrl_envs.evaluation import Evaluator
+from pbrl_envs.state import StateFile
+
+STATE_FILE, EVAL_ENV_FILE = "evaluation.json", "evaluation_env.npz"
+"""The files of :meth:`EvaluationSchedule.save_wrapper_state` in a checkpoint folder."""
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -50,6 +63,17 @@ class EvaluationSchedule(gym.Wrapper):
         self.steps = 0
         self.curve: list[tuple[int, float]] = []
         self.eval_seconds = 0.0
+        self.seconds_before = 0.0
+        """Wall-clock seconds of earlier attempts, up to the checkpoint this one continues."""
+        self.resumes: list[dict[str, Any]] = []
+        """One ``{"step", "at"}`` per restore from a checkpoint (the step continued from, when)."""
+        self.started = _now()
+        """When the run's first attempt started (ISO 8601, UTC)."""
+        self._clock = time.perf_counter()
+
+    def elapsed(self) -> float:
+        """Wall-clock seconds of the run: this attempt's, plus the earlier ones' up to their checkpoint."""
+        return self.seconds_before + time.perf_counter() - self._clock
 
     def attach(self, policy: Policy) -> None:
         """The policy to evaluate (the agent's ``predict``); steps before this are not counted."""
@@ -73,3 +97,70 @@ class EvaluationSchedule(gym.Wrapper):
         self.eval_seconds += time.perf_counter() - start
         self.curve.append((self.steps, value))
         return value
+
+    # ------------------------------------------------------------------------------ checkpoints
+    def save_wrapper_state(self, folder: Path) -> None:
+        """Write the curve, counters and seconds (``evaluation.json``) and the evaluation env's run."""
+        self.evaluator.env.unwrapped.save_state(str(Path(folder) / EVAL_ENV_FILE))
+        state = {
+            "steps": self.steps, "curve": [[s, v] for s, v in self.curve], "eval_seconds": self.eval_seconds,
+            "seconds": self.elapsed(), "resumes": self.resumes, "evaluator_started": self.evaluator.started,
+            "started": self.started,
+        }  # fmt: skip
+        with atomic_path(Path(folder) / STATE_FILE) as temporary:
+            temporary.write_text(json.dumps(state) + "\n")
+
+    def load_wrapper_state(self, folder: Path) -> None:
+        """Restore :meth:`save_wrapper_state`'s files: all checked first, then applied.
+
+        Raises:
+            ValueError: A file is missing or refused, or a field is missing or of the wrong type; the
+                message names the file (and the field).
+        """
+        path, env_path = Path(folder) / STATE_FILE, Path(folder) / EVAL_ENV_FILE
+        state = _read_state(path)
+        if not env_path.is_file():
+            raise ValueError(f"{env_path} is missing: the checkpoint has no evaluation env")
+        env_state = StateFile.read(str(env_path))
+        evaluation_env = self.evaluator.env.unwrapped
+        evaluation_env.load_state_dict(env_state)  # checks every field before it applies any
+        self.steps, self.eval_seconds = state["steps"], state["eval_seconds"]
+        self.curve = [(int(s), float(v)) for s, v in state["curve"]]
+        self.evaluator.started = state["evaluator_started"]
+        self.seconds_before, self.started = state["seconds"], state["started"]
+        self._clock = time.perf_counter()
+        self.resumes = [*state["resumes"], {"step": self.steps, "at": _now()}]
+
+
+_FIELDS: dict[str, tuple[type, ...]] = {
+    "steps": (int,), "curve": (list,), "eval_seconds": (int, float), "seconds": (int, float),
+    "resumes": (list,), "evaluator_started": (bool,), "started": (str,),
+}  # fmt: skip
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def _read_state(path: Path) -> dict[str, Any]:
+    """``evaluation.json``, every field checked (one-line ``ValueError`` naming the file and field)."""
+    try:
+        state = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{path} is missing: the checkpoint has no evaluation state") from None
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path} is not a JSON file ({type(error).__name__})") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} must hold a JSON object, got {type(state).__name__}")
+    for name, types in _FIELDS.items():
+        value = state.get(name)
+        if not isinstance(value, types) or (bool in types) != isinstance(value, bool):
+            allowed = " or ".join(t.__name__ for t in types)
+            raise ValueError(f"{path}: field {name!r} must be {allowed}, got {value!r}")
+    if state["steps"] < 0 or not all(
+        isinstance(p, list) and len(p) == 2 and isinstance(p[0], int) and 0 <= p[0] <= state["steps"]
+        and isinstance(p[1], (int, float)) and not math.isinf(p[1])
+        for p in state["curve"]
+    ):  # fmt: skip
+        raise ValueError(f"{path}: field 'curve' must be [step, value] pairs with 0 <= step <= steps")
+    return state

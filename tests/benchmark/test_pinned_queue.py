@@ -76,12 +76,35 @@ def test_a_commit_line_runs_from_its_own_clone_and_a_finished_cell_is_never_run_
     (killed / "metrics.csv").write_text("step,value\n999,1\n")
     again = _queue(checkout, f"{head} q.toml --seeds 0-1\n", pinned)
     assert again.returncode == 0, again.stderr
-    assert "removing unfinished" in again.stdout
+    # this pin's runner continues killed cells, so the queue keeps them for it; sac cannot resume, so the
+    # runner sets the attempt aside and runs the cell from the start
+    assert "keeping unfinished cells" in again.stdout and "removing unfinished" not in again.stdout
     assert (clone / "results/queue_test" / CELL.format(0) / "record.json").read_bytes() == before  # not rerun
     assert first.read_bytes() == before
     second = checkout / "results/queue_test" / CELL.format(1)
     assert json.loads((second / "record.json").read_text())["status"] == "finished"
-    assert not (clone / "results/queue_test" / CELL.format(1) / "work" / "metrics.csv").exists()
+    cell = clone / "results/queue_test" / CELL.format(1)
+    assert (cell / "earlier-attempt" / "metrics.csv").exists()
+    assert not (cell / "work" / "metrics.csv").exists()
+
+
+def test_at_a_pin_whose_runner_cannot_resume_the_queue_removes_unfinished_cells(checkout, tmp_path):
+    cell_py = checkout / "pbrl_envs" / "benchmark" / "cell.py"
+    text = cell_py.read_text()
+    assert "\nRESUMES_KILLED_CELLS = True\n" in text  # HEAD's runner resumes; this pin's must not
+    cell_py.write_text(text.replace("\nRESUMES_KILLED_CELLS = True\n", "\nRESUMES_KILLED_CELLS = False\n"))
+    _git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "a pin before resume", cwd=checkout)
+    old = _git("rev-parse", "HEAD", cwd=checkout)
+    pinned = tmp_path / "pinned"
+    killed = pinned / old[:12] / "results/queue_test" / CELL.format(0) / "work"
+    _git("clone", "-q", str(checkout), str(pinned / old[:12]), cwd=tmp_path)
+    killed.mkdir(parents=True)
+    (killed / "metrics.csv").write_text("step,value\n999,1\n")
+    done = _queue(checkout, f"{old} q.toml\n", pinned)
+    assert done.returncode == 0, done.stderr
+    assert "removing unfinished" in done.stdout and "keeping unfinished" not in done.stdout
+    assert not killed.parent.joinpath("earlier-attempt").exists()  # deleted, not set aside
+    assert json.loads((killed.parent / "record.json").read_text())["status"] == "finished"
 
 
 def test_a_bad_line_stops_the_queue_before_anything_runs(checkout, tmp_path):

@@ -26,3 +26,17 @@ def test_timings_are_left_out_and_every_other_value_is_compared():
         "/new: only at the second commit",
     ]
     assert same_cells.differences([1, 2], [1, 2, 3]) == [": [1, 2] != [1, 2, 3]"]
+
+
+def test_the_resume_bookkeeping_is_left_out_and_nothing_else_of_its_sections():
+    earlier = {"algorithm_config": {"preset": "cpu"}, "resolved_config": {"run": {"checkpoint_every": 0}}}
+    later = {
+        "algorithm_config": {"preset": "cpu", "checkpoint_every": 10000},
+        "resolved_config": {"run": {"checkpoint_every": 10000}}, "resumed": [], "resume_refused": None,
+    }  # fmt: skip
+    kept = {"algorithm_config": {"preset": "cpu"}, "resolved_config": {"run": {}}}
+    assert same_cells.without_timing(later) == kept
+    assert same_cells.differences(same_cells.without_timing(earlier), same_cells.without_timing(later)) == []
+    assert same_cells.differences(
+        same_cells.without_timing(earlier), same_cells.without_timing({**later, "algorithm_config": {}})
+    ) == ["/algorithm_config/preset: only at the first commit"]
