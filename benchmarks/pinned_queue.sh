@@ -44,6 +44,10 @@
 #
 #   nohup benchmarks/pinned_queue.sh benchmarks/sweeps/queue_open_grids.txt > queue.log 2>&1 &
 set -euo pipefail
+# The whole script is one block, which bash reads to its end before it runs any of it: a queue runs for
+# hours, and bash reads a plain script as it goes, so an edit of this file meanwhile (a commit, a
+# checkout) would make the running queue execute from the middle of a line of the new text.
+{
 queue=${1:?usage: pinned_queue.sh QUEUE [VENV]}
 here=$(cd "$(dirname "$0")" && pwd)
 checkout=$(cd "${here}/.." && pwd)
@@ -174,3 +178,5 @@ for i in "${!lines[@]}"; do
   fi
 done
 echo "$(date -u +%FT%TZ) queue done"
+exit
+}

@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -154,3 +155,35 @@ def test_an_exec_line_runs_the_clones_code_resumes_a_folder_and_is_skipped_once_
         f"pinned_queue: {checkout}/queue.txt:1: an exec line is PIN exec OUTPUT COMMAND (OUTPUT relative "
         "to the clone)"
     )
+
+
+def test_a_running_queue_is_not_disturbed_by_an_edit_of_its_script(checkout, tmp_path):
+    """A queue runs for hours while the checkout changes; bash must not read the edited script mid-run."""
+    head = _git("rev-parse", "HEAD", cwd=checkout)
+    pinned = tmp_path / "pinned"
+    started, release = tmp_path / "started", tmp_path / "release"
+    wait = f"touch {started}; while [ ! -f {release} ]; do sleep 0.1; done; echo done > out.txt"
+    queue = checkout / "queue.txt"
+    second = f"{head} exec out2.txt bash -c 'echo 2 > out2.txt'"
+    queue.write_text(f"{head} exec out.txt bash -c '{wait}'\n{second}\n")
+    script = checkout / "benchmarks" / "pinned_queue.sh"
+    process = subprocess.Popen(
+        ["bash", str(script), str(queue), str(VENV)], cwd=checkout, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, env={**os.environ, "PINNED_DIR": str(pinned)},
+    )  # fmt: skip
+    try:
+        for _ in range(600):
+            if started.exists() or process.poll() is not None:
+                break
+            time.sleep(0.1)
+        assert started.exists(), process.communicate()
+        lines = script.read_text().splitlines(keepends=True)
+        edit = "# an edit made while the queue runs: every byte after it moves\n" * 40
+        script.write_text(lines[0] + edit + "".join(lines[1:]).replace("queue done", "queue finished"))
+        release.touch()
+        out, err = process.communicate(timeout=300)
+    finally:
+        process.kill()
+    assert process.returncode == 0, err
+    assert "queue done" in out and "queue finished" not in out  # the text it started with, to its end
+    assert (checkout / "out.txt").read_text() == "done\n" and (checkout / "out2.txt").read_text() == "2\n"
