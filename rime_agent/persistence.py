@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from pbrl_envs.env_state import ENV_FILE, load_env_state, save_env_state
+from pbrl_envs import load_env_state, save_env_state
 from rime_agent.config import RIMEConfig
 from rime_agent.run_dir import RunDir
 from rime_agent.sac import load_sac_state, sac_state
@@ -173,7 +173,7 @@ def load_checkpoint(agent: Checkpointed, folder: Path) -> None:
         agent.buffer.load_state_dict(dict(data))
     with _reading(folder / "preferences.npz"), np.load(folder / "preferences.npz") as data:
         agent.data.load_state_dict(dict(data))
-    with _reading(folder / ENV_FILE):
+    with _reading(folder / "env.npz"):  # the PbRLEnv's file of save_env_state
         load_env_state(agent.env, folder)
     agent.obs = None  # the next step resets the env without a seed, continuing its run
     if (folder / "eval_env.npz").exists():
