@@ -15,7 +15,7 @@ The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-
   200 sessions would cost a cpu run hours (``benchmarks/session_cost.py``). An explicit
   ``feedback.total`` is not cut: it is refused if its sessions do not fit the run (:func:`run_schedule`).
   The networks are measured against the true reward: SAC at them learns Button-press (100% by 60-80k
-  steps) but not Hammer (0-10% after 250k), so cpu-preset Hammer runs are a floor. The paper's
+  steps) but not Hammer (0-10% after 250k, 3 seeds), so cpu-preset Hammer runs are a floor. The paper's
   Meta-World SAC (3x256, batch 512, 1M steps) would take a sac run alone over 8 hours on one core.
 - ``demo``: ``cpu`` shortened to 15k steps and 500 labels (5 sessions): a few minutes, for ``make demo``.
 - ``smoke``: tiny networks and schedules that finish in well under a minute, for tests.
