@@ -256,8 +256,7 @@ class RIME:
             ValueError: The run directory belongs to another run (the message names the field), or a
                 file of the checkpoint is missing or damaged (the message names it).
         """
-        folder = None if self.run_path is None else latest_checkpoint(self.run_path)
-        if folder is None or self.run_path is None:
+        if self.run_path is None or (folder := latest_checkpoint(self.run_path)) is None:
             return None
         path = self.run_path / "config.json"
         try:

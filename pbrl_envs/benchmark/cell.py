@@ -21,7 +21,6 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
 import math
 import os
@@ -41,7 +40,7 @@ import numpy as np
 from pbrl_envs.atomic import atomic_path
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, resumable, reveals_reward
 from pbrl_envs.benchmark.registry import load_algorithm
-from pbrl_envs.benchmark.schedule import EvaluationSchedule
+from pbrl_envs.benchmark.schedule import EvaluationSchedule, utc_now
 from pbrl_envs.env import PbRLEnv, env_protocol
 from pbrl_envs.evaluation import Evaluator
 from pbrl_envs.protocol import Protocol
@@ -187,18 +186,19 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
     cell_dir = Path(cell_dir)
     cell_dir.mkdir(parents=True, exist_ok=True)
     factory = load_algorithm(cell.algo, root)
+    true_reward, protocol = reveals_reward(factory), cell_protocol(cell.env_id, plan)
     earlier, resumes = (cell_dir / "work").exists(), resumable(factory)
     if earlier and not resumes:
         set_aside_earlier_attempt(cell_dir)
-    run, refused = _CellRun.build(cell, plan, cell_dir, factory), None
+    run, refused = _CellRun.build(cell, plan, cell_dir, factory, protocol), None
     if earlier and resumes:
         refused = run.resume()
         if refused is not None:
             run.close()
             set_aside_earlier_attempt(cell_dir)
-            run = _CellRun.build(cell, plan, cell_dir, factory)
-    env, agent, pbrl, protocol, config = run.env, run.agent, run.pbrl, run.protocol, run.config
-    true_reward, steps = run.true_reward, protocol.total_steps
+            run = _CellRun.build(cell, plan, cell_dir, factory, protocol)
+    env, agent, config = run.env, run.agent, run.config
+    pbrl, steps = env.unwrapped, protocol.total_steps
     if not env.resumes:
         env.evaluate_now()
     agent.learn(steps)
@@ -231,7 +231,7 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
         "resumed": env.resumes,
         "resume_refused": refused,
         "started": env.started,
-        "finished": _now(),
+        "finished": utc_now(),
         "environment": provenance(),
     }
     run.close()
@@ -245,15 +245,11 @@ class _CellRun:
 
     agent: Any
     env: EvaluationSchedule
-    pbrl: PbRLEnv
-    protocol: Protocol
     config: AlgorithmConfig
-    true_reward: bool
 
     @classmethod
-    def build(cls, cell: Cell, plan: RunPlan, cell_dir: Path, factory: Any) -> _CellRun:
+    def build(cls, cell: Cell, plan: RunPlan, cell_dir: Path, factory: Any, protocol: Protocol) -> _CellRun:
         true_reward = reveals_reward(factory)
-        protocol = cell_protocol(cell.env_id, plan)
         train_kwargs = {
             "teacher_seed": teacher_seed(cell.seed),
             **{k: v for k, v in plan.env_kwargs.items() if k not in ("protocol", "feedback_budget")},
@@ -271,7 +267,7 @@ class _CellRun:
         )  # fmt: skip
         agent = factory(env, cell.seed, config)
         env.attach(lambda obs: agent.predict(obs, deterministic=True))
-        return cls(agent, env, train_env.unwrapped, protocol, config, true_reward)
+        return cls(agent, env, config)
 
     def resume(self) -> str | None:
         """Continue from the agent's checkpoint in ``work``; why not (``None``: continued)."""
@@ -333,7 +329,7 @@ def run_cell_safely(
     marker = cell_dir / "running.json"
     try:
         cell_dir.mkdir(parents=True, exist_ok=True)
-        write_json(marker, {"pid": os.getpid(), "host": platform.node(), "started": _now()})
+        write_json(marker, {"pid": os.getpid(), "host": platform.node(), "started": utc_now()})
         if plan.threads:
             import torch
 
@@ -344,7 +340,7 @@ def run_cell_safely(
     except Exception as error:  # noqa: BLE001  (any crash of third-party code is recorded, not raised)
         failure = {
             "cell": dataclasses.asdict(cell), "status": "failed", "error": f"{type(error).__name__}: {error}",
-            "traceback": traceback.format_exc(), "finished": _now(), "environment": provenance(),
+            "traceback": traceback.format_exc(), "finished": utc_now(), "environment": provenance(),
         }  # fmt: skip
         write_json(cell_dir / "error.json", failure)
         return failure
@@ -413,5 +409,3 @@ def _json_default(value: Any) -> Any:
     return str(value)
 
 
-def _now() -> str:
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")

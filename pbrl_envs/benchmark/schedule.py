@@ -35,7 +35,6 @@ import numpy as np
 
 from pbrl_envs.atomic import atomic_path
 from pbrl_envs.evaluation import Evaluator
-from pbrl_envs.state import StateFile
 
 STATE_FILE, EVAL_ENV_FILE = "evaluation.json", "evaluation_env.npz"
 """The files of :meth:`EvaluationSchedule.save_wrapper_state` in a checkpoint folder."""
@@ -67,7 +66,7 @@ class EvaluationSchedule(gym.Wrapper):
         """Wall-clock seconds of earlier attempts, up to the checkpoint this one continues."""
         self.resumes: list[dict[str, Any]] = []
         """One ``{"step", "at"}`` per restore from a checkpoint (the step continued from, when)."""
-        self.started = _now()
+        self.started = utc_now()
         """When the run's first attempt started (ISO 8601, UTC)."""
         self._clock = time.perf_counter()
 
@@ -121,15 +120,13 @@ class EvaluationSchedule(gym.Wrapper):
         state = _read_state(path)
         if not env_path.is_file():
             raise ValueError(f"{env_path} is missing: the checkpoint has no evaluation env")
-        env_state = StateFile.read(str(env_path))
-        evaluation_env = self.evaluator.env.unwrapped
-        evaluation_env.load_state_dict(env_state)  # checks every field before it applies any
+        self.evaluator.env.unwrapped.load_state(str(env_path))  # checks every field before it applies any
         self.steps, self.eval_seconds = state["steps"], state["eval_seconds"]
         self.curve = [(int(s), float(v)) for s, v in state["curve"]]
         self.evaluator.started = state["evaluator_started"]
         self.seconds_before, self.started = state["seconds"], state["started"]
         self._clock = time.perf_counter()
-        self.resumes = [*state["resumes"], {"step": self.steps, "at": _now()}]
+        self.resumes = [*state["resumes"], {"step": self.steps, "at": utc_now()}]
 
 
 _FIELDS: dict[str, tuple[type, ...]] = {
@@ -138,7 +135,8 @@ _FIELDS: dict[str, tuple[type, ...]] = {
 }  # fmt: skip
 
 
-def _now() -> str:
+def utc_now() -> str:
+    """The time now, ISO 8601 in UTC to the second (what records and checkpoints write)."""
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
