@@ -132,7 +132,8 @@ def test_the_evaluation_state_round_trips_with_the_env_stack(tmp_path):
     load_env_state(again, tmp_path)
     assert again.steps == 100 and again.curve == env.curve and again.started == env.started
     assert again.evaluator.started and [r["step"] for r in again.resumes] == [100]
-    assert again.elapsed() >= env.seconds_before
+    saved = json.loads((tmp_path / STATE_FILE).read_text())
+    assert again.seconds_before == saved["seconds"] > 0  # the original's seconds carry on
     # the next evaluation continues the evaluation env's run: the same value as the original's
     assert again.evaluate_now() == env.evaluate_now()
 
