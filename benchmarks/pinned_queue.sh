@@ -128,7 +128,9 @@ while read -r pin sweep options <&3; do
   fi
   if [[ -d "${dir}" ]]; then
     [[ "$(git -C "${dir}" rev-parse HEAD)" == "${commit}" ]] || die "${where}: ${dir} is not at ${commit:0:12}"
-    [[ -z "$(git -C "${dir}" status --porcelain --untracked-files=no)" ]] \
+    # Every run rewrites its sweep's sweep.json (the clone's root, the seeds run), so a clone a queue ran
+    # in differs there from its commit; any other change would make its records not the commit's.
+    [[ -z "$(git -C "${dir}" status --porcelain --untracked-files=no -- . ':(exclude,glob)**/sweep.json')" ]] \
       || die "${where}: ${dir} has changed tracked files; its records would not be the commit's"
   fi
   if [[ "${sweep}" == exec ]]; then

@@ -108,6 +108,32 @@ def test_at_a_pin_whose_runner_cannot_resume_the_queue_removes_unfinished_cells(
     assert json.loads((killed.parent / "record.json").read_text())["status"] == "finished"
 
 
+def test_a_clone_whose_run_rewrote_its_committed_sweep_json_is_run_again_but_a_changed_record_is_refused(
+    checkout, tmp_path
+):
+    head = _git("rev-parse", "HEAD", cwd=checkout)
+    pinned = tmp_path / "pinned"
+    assert _queue(checkout, f"{head} q.toml\n", pinned).returncode == 0
+    # the results come back to the checkout and are committed there, sweep.json naming the first clone
+    _git("add", "q.toml", "results", cwd=checkout)
+    _git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "results", cwd=checkout)
+    pin = _git("rev-parse", "HEAD", cwd=checkout)
+    first = _queue(checkout, f"{pin} q.toml --seeds 1\n", pinned)
+    assert first.returncode == 0, first.stderr
+    clone = pinned / pin[:12]
+    assert _git("status", "--porcelain", "--untracked-files=no", cwd=clone) == (
+        "M results/queue_test/sweep.json"  # the run wrote its root and seed 1 there
+    )
+    again = _queue(checkout, f"{pin} q.toml --seeds 0-1\n", pinned)  # the next session's queue
+    assert again.returncode == 0, again.stderr
+    assert "2 skipped (done before)" in again.stdout
+    record = clone / "results/queue_test" / CELL.format(0) / "record.json"
+    record.write_text(record.read_text().replace('"finished"', '"edited"', 1))
+    edited = _queue(checkout, f"{pin} q.toml\n", pinned)
+    assert edited.returncode == 2
+    assert "has changed tracked files" in edited.stderr
+
+
 def test_a_bad_line_stops_the_queue_before_anything_runs(checkout, tmp_path):
     head = _git("rev-parse", "HEAD", cwd=checkout)
     pinned = tmp_path / "pinned"
