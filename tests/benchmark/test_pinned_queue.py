@@ -118,15 +118,16 @@ def test_a_clone_whose_run_rewrote_its_committed_sweep_json_is_run_again_but_a_c
     _git("add", "q.toml", "results", cwd=checkout)
     _git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "results", cwd=checkout)
     pin = _git("rev-parse", "HEAD", cwd=checkout)
-    first = _queue(checkout, f"{pin} q.toml --seeds 1\n", pinned)
+    first = _queue(checkout, f"{pin} q.toml\n", pinned)
     assert first.returncode == 0, first.stderr
+    assert "1 skipped (done before)" in first.stdout
     clone = pinned / pin[:12]
     assert _git("status", "--porcelain", "--untracked-files=no", cwd=clone) == (
-        "M results/queue_test/sweep.json"  # the run wrote its root and seed 1 there
+        "M results/queue_test/sweep.json"  # the run wrote its own clone's root there
     )
-    again = _queue(checkout, f"{pin} q.toml --seeds 0-1\n", pinned)  # the next session's queue
+    again = _queue(checkout, f"{pin} q.toml\n", pinned)  # the next session's queue
     assert again.returncode == 0, again.stderr
-    assert "2 skipped (done before)" in again.stdout
+    assert "1 skipped (done before)" in again.stdout
     record = clone / "results/queue_test" / CELL.format(0) / "record.json"
     record.write_text(record.read_text().replace('"finished"', '"edited"', 1))
     edited = _queue(checkout, f"{pin} q.toml\n", pinned)
