@@ -358,19 +358,25 @@ def provenance() -> dict[str, Any]:
             versions[name] = None
     return {
         "versions": versions, "python": platform.python_version(), "platform": platform.platform(),
-        "host": platform.node(), **_git(),
+        "host": platform.node(), **git_state(),
     }  # fmt: skip
 
 
-def _git() -> dict[str, Any]:
-    here = Path(__file__).resolve().parent
+def git_state(where: Path | None = None) -> dict[str, Any]:
+    """The commit of the git tree holding ``where`` (default: this package) and whether it differs from it.
+
+    A sweep's ``sweep.json`` is left out of ``git_dirty``: every run rewrites it (the tree's root, the
+    seeds run), so a committed one differs after the first run in a clone, while the code is the commit's.
+    """
+    here = where or Path(__file__).resolve().parent
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here, capture_output=True,
-            text=True, timeout=10, check=True,
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ":/",
+             ":(top,exclude,glob)**/sweep.json"],
+            cwd=here, capture_output=True, text=True, timeout=10, check=True,
         ).stdout.strip()  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         return {"git_commit": None, "git_dirty": None}

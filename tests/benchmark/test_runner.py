@@ -398,3 +398,28 @@ def test_ray_backend_on_a_real_local_ray_instance(tmp_path):
     local = run_cell(Cell(target("ZeroPolicy"), FAST_ENV, 0), TINY, tmp_path / "local")
     ray_record = next(r for r in records if r["cell"]["algo"] == target("ZeroPolicy"))
     assert ray_record["curve"] == local["curve"]  # the backend does not change the result
+
+
+def test_a_records_git_state_leaves_out_the_sweep_json_every_run_rewrites_and_nothing_else(tmp_path):
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True,
+                       capture_output=True)  # fmt: skip
+
+    (tmp_path / "results/grid").mkdir(parents=True)
+    (tmp_path / "code").mkdir()
+    (tmp_path / "results/grid/sweep.json").write_text('{"root": "/elsewhere"}\n')
+    (tmp_path / "code/module.py").write_text("x = 1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "pin")
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=tmp_path, capture_output=True, text=True).stdout
+    assert cell.git_state(tmp_path / "code") == {"git_commit": head.strip(), "git_dirty": False}
+    (tmp_path / "results/grid/sweep.json").write_text(f'{{"root": "{tmp_path}"}}\n')  # a run's rewrite
+    (tmp_path / "results/grid/cells").mkdir()  # untracked output
+    assert cell.git_state(tmp_path / "code")["git_dirty"] is False
+    (tmp_path / "results/grid/record.json").write_text("{}\n")
+    git("add", "results/grid/record.json")  # a staged file other than a sweep.json
+    assert cell.git_state(tmp_path / "code")["git_dirty"] is True
+    git("reset", "-q")
+    (tmp_path / "code/module.py").write_text("x = 2\n")  # changed code, seen from the code's own folder
+    assert cell.git_state(tmp_path / "code")["git_dirty"] is True
