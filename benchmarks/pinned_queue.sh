@@ -81,6 +81,9 @@ sweep_out() {  # TEXT OPTIONS...
 # COMMAND run in the clone DIR with its code first on PYTHONPATH, the venv first on PATH, one thread.
 # Whether a clone's runner continues a killed cell from its checkpoint (pbrl_envs.benchmark.cell says so).
 resumes='import sys, pbrl_envs.benchmark.cell as c; sys.exit(not getattr(c, "RESUMES_KILLED_CELLS", False))'
+# Whether a clone holds its commit's tracked files, by this checkout's rule for the records' git_dirty.
+clean='import sys, pathlib, pbrl_envs.benchmark.cell as c
+sys.exit(c.git_state(pathlib.Path(sys.argv[1]))["git_dirty"] is not False)'
 
 in_clone() {  # DIR COMMAND...
   local dir=$1; shift
@@ -128,9 +131,8 @@ while read -r pin sweep options <&3; do
   fi
   if [[ -d "${dir}" ]]; then
     [[ "$(git -C "${dir}" rev-parse HEAD)" == "${commit}" ]] || die "${where}: ${dir} is not at ${commit:0:12}"
-    # Every run rewrites its sweep's sweep.json (the clone's root, the seeds run), so a clone a queue ran
-    # in differs there from its commit; any other change would make its records not the commit's.
-    [[ -z "$(git -C "${dir}" status --porcelain --untracked-files=no -- . ':(exclude,glob)**/sweep.json')" ]] \
+    # the records' own rule (git_state: the sweep.json files every run rewrites do not count)
+    "${venv}/bin/python" -c "${clean}" "${dir}" \
       || die "${where}: ${dir} has changed tracked files; its records would not be the commit's"
   fi
   if [[ "${sweep}" == exec ]]; then

@@ -190,13 +190,13 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
     earlier, resumes = (cell_dir / "work").exists(), resumable(factory)
     if earlier and not resumes:
         set_aside_earlier_attempt(cell_dir)
-    run, refused = _CellRun.build(cell, plan, cell_dir, factory, protocol), None
+    run, refused = _CellRun.build(cell, plan, cell_dir, factory, protocol, true_reward), None
     if earlier and resumes:
         refused = run.resume()
         if refused is not None:
             run.close()
             set_aside_earlier_attempt(cell_dir)
-            run = _CellRun.build(cell, plan, cell_dir, factory, protocol)
+            run = _CellRun.build(cell, plan, cell_dir, factory, protocol, true_reward)
     env, agent, config = run.env, run.agent, run.config
     pbrl, steps = env.unwrapped, protocol.total_steps
     if not env.resumes:
@@ -248,8 +248,9 @@ class _CellRun:
     config: AlgorithmConfig
 
     @classmethod
-    def build(cls, cell: Cell, plan: RunPlan, cell_dir: Path, factory: Any, protocol: Protocol) -> _CellRun:
-        true_reward = reveals_reward(factory)
+    def build(
+        cls, cell: Cell, plan: RunPlan, cell_dir: Path, factory: Any, protocol: Protocol, true_reward: bool
+    ) -> _CellRun:
         train_kwargs = {
             "teacher_seed": teacher_seed(cell.seed),
             **{k: v for k, v in plan.env_kwargs.items() if k not in ("protocol", "feedback_budget")},
