@@ -468,15 +468,19 @@ def _iqm_tables(
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     lines.append("")
     if len(envs) > 1:
-        row = []
+        row, counts = [], []
         for algo in algos:
-            m = _matrix(groups, envs, algo, scale=True)
+            ran = [env for env in envs if (env, algo) in groups]
+            m = _matrix(groups, ran, algo, scale=True) if ran else None
             ci = None if m is None else stratified_bootstrap(iqm, m, rng, repetitions)
             row.append("–" if ci is None else f"{ci.estimate:.3f} [{ci.low:.3f}, {ci.high:.3f}]")
-        lines += ["Aggregated over all envs (normalised: DMControl return / episode length, success rate / "
-                  "100; – where an env has no known scale or a cell is missing):", "",
+            counts.append(str(len(ran)))
+        lines += ["Aggregated over the envs each algorithm ran, counted in the `envs` row (normalised: "
+                  "DMControl return / episode length, success rate / 100; – where one of them has no "
+                  "known scale). Compare two algorithms here only where they ran the same envs:", "",
                   "| | " + " | ".join(algos) + " |", "|---|" + "---|" * len(algos),
-                  "| IQM (normalised) | " + " | ".join(row) + " |", ""]  # fmt: skip
+                  "| IQM (normalised) | " + " | ".join(row) + " |",
+                  "| envs | " + " | ".join(counts) + " |", ""]  # fmt: skip
         lines += _uneven_seeds_note(groups, envs, algos)
     return lines
 

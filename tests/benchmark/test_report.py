@@ -85,6 +85,11 @@ def test_iqm_and_probability_of_improvement_match_hand_values(report):
     # Aggregated, normalised by the 1000-step episode: IQM of rime's 8 runs / 1000.
     both = np.array([FINALS[("rime", "mistake0.1")], FINALS[("rime", "mistake0.3")]]).T / 1000
     assert f"{iqm(both):.3f} [" in row(text, "IQM", "| IQM (normalised) |")
+    # sac ran one of the two envs: its aggregate is over that one, and the envs row says so.
+    assert row(text, "IQM", "| | ") == "| | pebble | rime | sac |"
+    sac = np.array([FINALS[("sac", "mistake0.1")]]).T / 1000
+    assert row(text, "IQM", "| IQM (normalised) |").split(" | ")[-1].startswith(f"{iqm(sac):.3f} [")
+    assert row(text, "IQM", "| envs |") == "| envs | 2 | 2 | 1 |"
 
 
 def test_diagnostics_and_the_paper_numbers(report):
