@@ -52,7 +52,9 @@ queue=${1:?usage: pinned_queue.sh QUEUE [VENV]}
 here=$(cd "$(dirname "$0")" && pwd)
 checkout=$(cd "${here}/.." && pwd)
 venv=${2:-${checkout}/.venv}
-pinned_dir=${PINNED_DIR:-$(dirname "${checkout}")/pinned}
+# absolute: the clones' paths are used from inside them (cd, then PYTHONPATH), where a relative one would
+# name nothing and the venv's own code would run instead of the pin's
+pinned_dir=$(realpath -m "${PINNED_DIR:-$(dirname "${checkout}")/pinned}")
 
 die() { echo "pinned_queue: $*" >&2; exit 2; }
 [[ -f "${queue}" ]] || die "no queue file ${queue}"

@@ -89,6 +89,20 @@ def test_a_commit_line_runs_from_its_own_clone_and_a_finished_cell_is_never_run_
     assert not (cell / "work" / "metrics.csv").exists()
 
 
+def test_a_relative_pinned_dir_still_runs_the_pins_code(checkout, tmp_path):
+    # A commit only the scratch checkout has: the record names it only if the clone's code ran (a
+    # relative PINNED_DIR once left PYTHONPATH naming nothing inside the clone, so the venv's code ran).
+    _git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "--allow-empty", "-m", "pin",
+         cwd=checkout)  # fmt: skip
+    pin = _git("rev-parse", "HEAD", cwd=checkout)
+    assert pin != _git("rev-parse", "HEAD", cwd=REPO)
+    done = _queue(checkout, f"{pin[:7]} q.toml\n", Path("../side"))  # relative to the checkout
+    assert done.returncode == 0, done.stderr
+    assert _git("rev-parse", "HEAD", cwd=tmp_path / "side" / pin[:12]) == pin
+    record = json.loads((checkout / "results/queue_test" / CELL.format(0) / "record.json").read_text())
+    assert record["environment"]["git_commit"] == pin
+
+
 def test_at_a_pin_whose_runner_cannot_resume_the_queue_removes_unfinished_cells(checkout, tmp_path):
     cell_py = checkout / "pbrl_envs" / "benchmark" / "cell.py"
     text = cell_py.read_text()
