@@ -56,7 +56,7 @@ for algo in algos:
     config = AlgorithmConfig(total_steps=steps, preset=preset)
     agent = load_algorithm(algo)(env, 0, config)
     out[algo] = {"protocol": dataclasses.asdict(config.run_protocol(env.unwrapped)),
-                 "config": dataclasses.asdict(agent.config)}
+                 "config": agent.config_dict()}
     env.close()
 print(json.dumps(out, default=str))
 """

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import importlib.util
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "same_cells.py"
@@ -40,3 +43,15 @@ def test_the_resume_bookkeeping_is_left_out_and_nothing_else_of_its_sections():
     assert same_cells.differences(
         same_cells.without_timing(earlier), same_cells.without_timing({**later, "algorithm_config": {}})
     ) == ["/algorithm_config/preset: only at the first commit"]
+
+
+def test_the_resolved_cells_of_every_kind_of_algorithm_are_compared(tmp_path):
+    # sac's agent has no rime_agent config, only the runner's config_dict(): both resolve, and differ.
+    resolved = subprocess.run(
+        [sys.executable, "-c", same_cells.RESOLVE, "PbRL/Reacher-mistake0.3-v0", "smoke", "sac,pebble", "600"],
+        capture_output=True, text=True, check=True, cwd=tmp_path,
+    ).stdout
+    out = json.loads(resolved.splitlines()[-1])
+    assert out["sac"]["protocol"]["total_steps"] == out["pebble"]["protocol"]["total_steps"] == 600
+    assert out["sac"]["config"] and out["pebble"]["config"]
+    assert same_cells.differences(out["sac"]["config"], out["pebble"]["config"])
