@@ -47,9 +47,9 @@ def test_the_resume_bookkeeping_is_left_out_and_nothing_else_of_its_sections():
 
 def test_the_resolved_cells_of_every_kind_of_algorithm_are_compared(tmp_path):
     # sac's agent has no rime_agent config, only the runner's config_dict(): both resolve, and differ.
+    args = ["PbRL/Reacher-mistake0.3-v0", "smoke", "sac,pebble", "600"]
     resolved = subprocess.run(
-        [sys.executable, "-c", same_cells.RESOLVE, "PbRL/Reacher-mistake0.3-v0", "smoke", "sac,pebble", "600"],
-        capture_output=True, text=True, check=True, cwd=tmp_path,
+        [sys.executable, "-c", same_cells.RESOLVE, *args], capture_output=True, text=True, check=True, cwd=tmp_path
     ).stdout
     out = json.loads(resolved.splitlines()[-1])
     assert out["sac"]["protocol"]["total_steps"] == out["pebble"]["protocol"]["total_steps"] == 600
