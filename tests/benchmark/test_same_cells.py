@@ -49,8 +49,9 @@ def test_the_resolved_cells_of_every_kind_of_algorithm_are_compared(tmp_path):
     # sac's agent has no rime_agent config, only the runner's config_dict(): both resolve, and differ.
     args = ["PbRL/Reacher-mistake0.3-v0", "smoke", "sac,pebble", "600"]
     resolved = subprocess.run(
-        [sys.executable, "-c", same_cells.RESOLVE, *args], capture_output=True, text=True, check=True, cwd=tmp_path
-    ).stdout
+        [sys.executable, "-c", same_cells.RESOLVE, *args],
+        capture_output=True, text=True, check=True, cwd=tmp_path,
+    ).stdout  # fmt: skip
     out = json.loads(resolved.splitlines()[-1])
     assert out["sac"]["protocol"]["total_steps"] == out["pebble"]["protocol"]["total_steps"] == 600
     assert out["sac"]["config"] and out["pebble"]["config"]
