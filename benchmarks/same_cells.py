@@ -48,6 +48,7 @@ import dataclasses, json, sys
 import gymnasium as gym
 import pbrl_envs
 from pbrl_envs import AlgorithmConfig
+from pbrl_envs.benchmark.algorithm import optional_report
 from pbrl_envs.benchmark.registry import load_algorithm
 env_id, preset, algos, steps = sys.argv[1], sys.argv[2], sys.argv[3].split(","), int(sys.argv[4])
 out = {}
@@ -56,7 +57,7 @@ for algo in algos:
     config = AlgorithmConfig(total_steps=steps, preset=preset)
     agent = load_algorithm(algo)(env, 0, config)
     out[algo] = {"protocol": dataclasses.asdict(config.run_protocol(env.unwrapped)),
-                 "config": agent.config_dict()}
+                 "config": optional_report(agent, "config_dict")}
     env.close()
 print(json.dumps(out, default=str))
 """

@@ -471,7 +471,7 @@ def _iqm_tables(
         row, counts = [], []
         for algo in algos:
             ran = [env for env in envs if (env, algo) in groups]
-            m = _matrix(groups, ran, algo, scale=True) if ran else None
+            m = _matrix(groups, ran, algo, scale=True)
             ci = None if m is None else stratified_bootstrap(iqm, m, rng, repetitions)
             row.append("–" if ci is None else f"{ci.estimate:.3f} [{ci.low:.3f}, {ci.high:.3f}]")
             counts.append(str(len(ran)))
