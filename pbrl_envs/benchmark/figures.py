@@ -82,36 +82,75 @@ def curve_panels(groups: Groups) -> dict[tuple[str, str], list[Curve]]:
     return panels
 
 
-def plot_curves(groups: Groups, path: Path) -> None:
-    """Mean ± std of the evaluation curve over seeds: a row per task, a column per teacher.
+def panel_layout(
+    keys: Sequence[tuple[str, str]], eps: Mapping[str, float]
+) -> dict[tuple[str, str], tuple[int, int]]:
+    """Where each ``(task, teacher)`` panel of :func:`plot_curves` goes: ``(row, column)``.
 
-    What each panel holds is :func:`curve_panels`'s.
+    A row per task, in the order the tasks first appear. Where every task has the same teachers, a
+    column per teacher in the order of its mistake rate ``eps[teacher]``, as in the paper's figures;
+    otherwise each row holds its own task's panels from the left, in that order, so that a grid whose
+    tasks each ran other teachers leaves no empty column between them.
+
+    >>> eps = {"oracle": 0.0, "mistake0.2": 0.2, "mistake0.3": 0.3}
+    >>> panel_layout([("Walker", "mistake0.3"), ("Hammer", "mistake0.2"), ("Walker", "oracle")], eps)
+    {('Walker', 'oracle'): (0, 0), ('Walker', 'mistake0.3'): (0, 1), ('Hammer', 'mistake0.2'): (1, 0)}
+    >>> panel_layout([("Walker", "mistake0.3"), ("Hammer", "mistake0.2"), ("Walker", "mistake0.2"),
+    ...               ("Hammer", "mistake0.3")], eps)[("Hammer", "mistake0.3")]
+    (1, 1)
+    """
+    tasks = list(dict.fromkeys(task for task, _ in keys))
+    teachers = {task: sorted({t for k, t in keys if k == task}, key=lambda t: (eps[t], t)) for task in tasks}
+    columns = next(iter(teachers.values())) if len({tuple(t) for t in teachers.values()}) == 1 else None
+    return {
+        (task, teacher): (row, (columns or teachers[task]).index(teacher))
+        for row, task in enumerate(tasks)
+        for teacher in teachers[task]
+    }
+
+
+def plot_curves(groups: Groups, path: Path) -> None:
+    """Write :func:`curve_figure` of ``groups`` to ``path``."""
+    fig, axes = curve_figure(groups)
+    save_with_legend_below(fig, axes, path)
+    _pyplot().close(fig)
+
+
+def curve_figure(groups: Groups) -> tuple[Any, np.ndarray]:
+    """Mean ± std of the evaluation curve over seeds, a panel per ``(task, teacher)``: ``(figure, axes)``.
+
+    What each panel holds is :func:`curve_panels`'s, where it goes :func:`panel_layout`'s (``axes`` has
+    shape ``(rows, columns)``; a place no panel takes is hidden). A success rate's band is clipped to
+    0-100%, the range the rate can take.
     """
     plt = _pyplot()
     first = {env: runs[0] for (env, _), runs in groups.items()}
-    tasks = list(dict.fromkeys(r["task"] for r in first.values()))
-    teachers = sorted({r["teacher"] for r in first.values()}, key=lambda t: (_eps(first, t), t))
+    eps = {r["teacher"]: r["eps_mistake"] for r in first.values()}
     colours = _colours(list(dict.fromkeys(a for _, a in groups)))
     metrics = {r["task"]: r["metric"] for r in first.values()}
-    fig, axes = plt.subplots(
-        len(tasks), len(teachers), figsize=(3.6 * len(teachers), 2.8 * len(tasks)), squeeze=False
-    )
-    for (task, teacher), curves in curve_panels(groups).items():
-        ax = axes[tasks.index(task), teachers.index(teacher)]
+    panels = curve_panels(groups)
+    order = [(r["task"], r["teacher"]) for r in first.values() if (r["task"], r["teacher"]) in panels]
+    layout = panel_layout(list(dict.fromkeys(order)), eps)
+    rows, columns = (1 + max(p[i] for p in layout.values()) for i in (0, 1))
+    fig, axes = plt.subplots(rows, columns, figsize=(3.6 * columns, 2.8 * rows), squeeze=False)
+    for (task, teacher), curves in panels.items():
+        ax = axes[layout[task, teacher]]
+        success = is_success_metric(metrics[task])
         for c in curves:
+            low, high = c.mean - c.std, c.mean + c.std
+            if success:
+                low, high = np.clip(low, 0.0, 100.0), np.clip(high, 0.0, 100.0)
             ax.plot(c.steps, c.mean, "-" if c.pbrl else "--", color=colours[c.algo], label=c.label)
-            ax.fill_between(c.steps, c.mean - c.std, c.mean + c.std, color=colours[c.algo], alpha=0.15)
+            ax.fill_between(c.steps, low, high, color=colours[c.algo], alpha=0.15)
         ax.set_title(f"{task}, {teacher}", fontsize=9)
         ax.set_xlabel("env steps", fontsize=8)
         ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if x else "0")  # no run-together ticks
-        metric = "success rate (%)" if is_success_metric(metrics[task]) else "episode return"
-        ax.set_ylabel(metric, fontsize=8)
+        ax.set_ylabel("success rate (%)" if success else "episode return", fontsize=8)
         ax.grid(alpha=0.3)
     for ax in axes.flat:
         if not ax.lines:
             ax.set_visible(False)
-    save_with_legend_below(fig, axes, path)
-    plt.close(fig)
+    return fig, axes
 
 
 def plot_final_vs_error_rate(groups: Groups, path: Path) -> None:
@@ -152,10 +191,6 @@ def plot_final_vs_error_rate(groups: Groups, path: Path) -> None:
 def _on_mistake_axis(teacher: str) -> bool:
     """Whether a teacher differs from the oracle in its mistake rate alone."""
     return teacher == "oracle" or (teacher.startswith("mistake") and "_" not in teacher)
-
-
-def _eps(first: Mapping[str, Mapping[str, Any]], teacher: str) -> float:
-    return next(r["eps_mistake"] for r in first.values() if r["teacher"] == teacher)
 
 
 def save_with_legend_below(fig: Any, axes: np.ndarray, path: Path, max_columns: int = 5) -> None:

@@ -24,7 +24,8 @@ What it holds:
 - each PbRL algorithm's final score as a share of the true-reward upper bound (``sac``) of its task at
   the same step;
 - the paper's numbers next to ours for the cells it reports, with the difference in scale spelled out;
-- ``curves.png`` (a row per task, a column per teacher, laid out like the paper's figures) and
+- ``curves.png`` (a row per task, a column per teacher as in the paper's figures where every task ran
+  the same teachers; :func:`~pbrl_envs.benchmark.figures.panel_layout`) and
   ``final_vs_error_rate.png``.
 
 ``sac`` (or any algorithm that trains on the true reward) is marked "not PbRL" everywhere.

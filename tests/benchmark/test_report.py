@@ -290,6 +290,40 @@ def test_the_true_reward_upper_bound_is_drawn_in_every_panel_of_its_task():
     assert upper.steps.tolist() == [0, 1000] and upper.label == "sac (true reward, not PbRL)"
 
 
+def test_the_curves_figure_puts_a_row_per_task_and_leaves_no_empty_column(tmp_path):
+    from pbrl_envs.benchmark.figures import _pyplot, curve_figure, panel_layout
+
+    groups = {}
+    for teacher, eps in (("oracle", 0.0), ("mistake0.3", 0.3)):
+        runs = [fake_record("rime", teacher, eps, s, 500.0 + 100 * s) for s in range(2)]
+        groups[(runs[0]["cell"]["env_id"], "rime")] = runs
+    hammer = []
+    for seed, final in enumerate((0.0, 100.0)):  # success rates 0 and 100: mean 50, std 70.7
+        record = fake_record("rime", "mistake0.2", 0.2, seed, final)
+        record.update(task="Hammer", metric="success_rate")
+        record["cell"] = {**record["cell"], "env_id": "PbRL/Hammer-mistake0.2-v0"}
+        hammer.append(record)
+    groups[("PbRL/Hammer-mistake0.2-v0", "rime")] = hammer
+    fig, axes = curve_figure(groups)
+    # Walker's two teachers in row 0 (by mistake rate), Hammer's one in row 1 from the left; the task x
+    # teacher grid of the paper would be 2 x 3 with 3 empty panels.
+    assert axes.shape == (2, 2)
+    assert [ax.get_title() for ax in axes.flat] == ["Walker-walk, oracle", "Walker-walk, mistake0.3",
+                                                    "Hammer, mistake0.2", ""]  # fmt: skip
+    assert not axes[1, 1].get_visible() and all(ax.get_visible() for ax in axes.flat[:3])
+    band = axes[1, 0].collections[0].get_paths()[0].vertices[:, 1]
+    assert band.min() == 0.0 and band.max() == 100.0  # 50 ± 70.7 clipped to the rate's range
+    walker = axes[0, 1].collections[0].get_paths()[0].vertices[:, 1]
+    assert walker.max() == pytest.approx(550.0 + np.std([500, 600], ddof=1))  # a return is not clipped
+    _pyplot().close(fig)
+    # where every task ran the same teachers, a column per teacher, as in the paper
+    eps = {"mistake0.1": 0.1, "mistake0.3": 0.3}
+    keys = [("A", "mistake0.3"), ("B", "mistake0.1"), ("A", "mistake0.1"), ("B", "mistake0.3")]
+    same = panel_layout(keys, eps)
+    assert same == {("A", "mistake0.1"): (0, 0), ("A", "mistake0.3"): (0, 1), ("B", "mistake0.1"): (1, 0),
+                    ("B", "mistake0.3"): (1, 1)}  # fmt: skip
+
+
 def test_each_pbrl_cell_against_its_tasks_true_reward_upper_bound(report):
     _, text = report
     # sac ran at mistake 0.1 only; it is the upper bound of every Walker-walk env: 955 at step 1000.
