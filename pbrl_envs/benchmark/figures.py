@@ -87,10 +87,10 @@ def panel_layout(
 ) -> dict[tuple[str, str], tuple[int, int]]:
     """Where each ``(task, teacher)`` panel of :func:`plot_curves` goes: ``(row, column)``.
 
-    A row per task, in the order the tasks first appear. Where every task has the same teachers, a
-    column per teacher in the order of its mistake rate ``eps[teacher]``, as in the paper's figures;
-    otherwise each row holds its own task's panels from the left, in that order, so that a grid whose
-    tasks each ran other teachers leaves no empty column between them.
+    A row per task, in the order the tasks first appear, holding its task's panels from the left in the
+    order of the teacher's mistake rate ``eps[teacher]``. Where every task has the same teachers that is
+    a column per teacher, as in the paper's figures; a grid whose tasks each ran other teachers leaves
+    no empty column between them.
 
     >>> eps = {"oracle": 0.0, "mistake0.2": 0.2, "mistake0.3": 0.3}
     >>> panel_layout([("Walker", "mistake0.3"), ("Hammer", "mistake0.2"), ("Walker", "oracle")], eps)
@@ -101,9 +101,8 @@ def panel_layout(
     """
     tasks = list(dict.fromkeys(task for task, _ in keys))
     teachers = {task: sorted({t for k, t in keys if k == task}, key=lambda t: (eps[t], t)) for task in tasks}
-    columns = next(iter(teachers.values())) if len({tuple(t) for t in teachers.values()}) == 1 else None
     return {
-        (task, teacher): (row, (columns or teachers[task]).index(teacher))
+        (task, teacher): (row, teachers[task].index(teacher))
         for row, task in enumerate(tasks)
         for teacher in teachers[task]
     }

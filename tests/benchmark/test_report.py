@@ -290,7 +290,7 @@ def test_the_true_reward_upper_bound_is_drawn_in_every_panel_of_its_task():
     assert upper.steps.tolist() == [0, 1000] and upper.label == "sac (true reward, not PbRL)"
 
 
-def test_the_curves_figure_puts_a_row_per_task_and_leaves_no_empty_column(tmp_path):
+def test_the_curves_figure_puts_a_row_per_task_and_leaves_no_empty_column():
     from pbrl_envs.benchmark.figures import _pyplot, curve_figure, panel_layout
 
     groups = {}
