@@ -607,7 +607,8 @@ def _paper_table(groups: Mapping) -> list[str]:
         if found is None:
             continue
         mean, std = mean_and_std(np.array([r["final"] for r in runs]))
-        ours = (f"{mean:.1f} ± {std:.1f} ({len(runs)} seeds, preset {runs[0]['plan']['preset']}, "
+        seeds = f"{len(runs)} seed" + ("s" if len(runs) > 1 else "")
+        ours = (f"{mean:.1f} ± {std:.1f} ({seeds}, preset {runs[0]['plan']['preset']}, "
                 f"{runs[0]['steps']:,} steps)")  # fmt: skip
         volume = "" if found.labels is None else f", {found.labels:,} labels"
         paper = f"{found.mean:g} ± {found.std:g} ({found.runs} runs, {found.table}{volume})"
