@@ -22,7 +22,8 @@ What it holds:
 - given ``benchmarks/agent_overhead.py`` measurements, an agent's wall-clock against SAC's on the true
   reward, against the 1.25 target (:mod:`pbrl_envs.benchmark.overhead`);
 - each PbRL algorithm's final score as a share of the true-reward upper bound (``sac``) of its task at
-  the same step;
+  the same step, beside the bound's untrained start (its step-0 evaluation: a bound not above it marks
+  a task whose row measures a floor);
 - the paper's numbers next to ours for the cells it reports, with the difference in scale spelled out;
 - ``curves.png`` (a row per task, a column per teacher as in the paper's figures where every task ran
   the same teachers; :func:`~pbrl_envs.benchmark.figures.panel_layout`) and
@@ -589,14 +590,18 @@ def _upper_bound_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str
                 continue
             ours, (mean, std) = float(np.mean([r["final"] for r in runs])), mean_and_std(np.array(values))
             share = f"{ours / mean:.0%}" if mean > 0 else "–"
+            start = [r["curve"][0]["value"] for r in bound if r["curve"] and r["curve"][0]["step"] == 0]
+            untrained = f"{np.mean(start):.1f}" if start else "–"
             rows.append(f"| {env} | {algo} | {ours:.1f} | {name} {mean:.1f} ± {std:.1f} (n={len(values)}) at "
-                        f"{step:,} | {share} |")  # fmt: skip
+                        f"{step:,} | {untrained} | {share} |")  # fmt: skip
     return section(
         "Against the upper bound: the true reward at the same step",
         "Each PbRL algorithm's final score (mean over seeds) as a share of its task's true-reward runs "
         "(`sac`: the same agent on the hidden reward, any teacher id of the task) evaluated at the PbRL "
-        "runs' last step (a longer true-reward run is read off its curve there).",
-        ["env", "algo", "final", "upper bound", "share"], rows,
+        "runs' last step (a longer true-reward run is read off its curve there). `at step 0` is the "
+        "bound's own first evaluation, the untrained policy (mean over its runs): a bound not clearly "
+        "above it has not learned the task at this scale, and that task's row measures a floor.",
+        ["env", "algo", "final", "upper bound", "at step 0", "share"], rows,
     )  # fmt: skip
 
 

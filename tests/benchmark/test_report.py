@@ -330,11 +330,33 @@ def test_each_pbrl_cell_against_its_tasks_true_reward_upper_bound(report):
     # sac ran at mistake 0.1 only; it is the upper bound of every Walker-walk env: 955 at step 1000.
     # rime at 0.3: 675 / 955 = 70.7%; pebble at 0.1: 725 / 955 = 75.9%.
     line = row(text, "Against the upper bound", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
-    assert line == "| PbRL/Walker-walk-mistake0.3-v0 | rime | 675.0 | sac 955.0 ± 12.9 (n=4) at 1,000 | 71% |"
+    assert line.endswith("| rime | 675.0 | sac 955.0 ± 12.9 (n=4) at 1,000 | 0.0 | 71% |")
     assert row(text, "Against the upper bound", "| PbRL/Walker-walk-mistake0.1-v0 | pebble |").endswith(
-        "| 725.0 | sac 955.0 ± 12.9 (n=4) at 1,000 | 76% |"
+        "| 725.0 | sac 955.0 ± 12.9 (n=4) at 1,000 | 0.0 | 76% |"
     )
     assert "| sac |" not in text.split("## Against the upper bound")[1].split("\n## ")[0]
+
+
+def test_the_upper_bound_table_shows_the_untrained_policy_the_bound_started_from(tmp_path):
+    # sac starts at 100 and 140 (mean 120) and ends at 130 and 110: a bound that learned nothing
+    runs = (("sac", 0, 100.0, 130.0), ("sac", 1, 140.0, 110.0), ("rime", 0, 0.0, 60.0))
+    for algo, seed, start, final in runs:
+        record = fake_record(algo, "mistake0.3", 0.3, seed, final, pbrl=algo != "sac")
+        record["curve"][0]["value"] = start
+        (tmp_path / "cells" / f"{algo}__s{seed}").mkdir(parents=True)
+        write_json(tmp_path / "cells" / f"{algo}__s{seed}" / "record.json", record)
+    text = write_report(tmp_path, repetitions=50).read_text()
+    line = row(text, "Against the upper bound", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
+    assert line.endswith("| rime | 60.0 | sac 120.0 ± 14.1 (n=2) at 1,000 | 120.0 | 50% |")
+    # a bound with no evaluation at step 0 has no untrained value to show
+    for seed in (0, 1):
+        path = tmp_path / "cells" / f"sac__s{seed}" / "record.json"
+        record = json.loads(path.read_text())
+        record["curve"] = record["curve"][1:]
+        write_json(path, record)
+    text = write_report(tmp_path, repetitions=50).read_text()
+    line = row(text, "Against the upper bound", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
+    assert line.endswith("| 1,000 | – | 50% |")
 
 
 def test_figures_are_written(report):
