@@ -356,7 +356,7 @@ def test_the_upper_bound_table_shows_the_untrained_policy_the_bound_started_from
         write_json(path, record)
     text = write_report(tmp_path, repetitions=50).read_text()
     line = row(text, "Against the upper bound", "| PbRL/Walker-walk-mistake0.3-v0 | rime |")
-    assert line.endswith("| 1,000 | – | 50% |")
+    assert line.endswith("(n=2) at 1,000 | – | 50% |")
 
 
 def test_figures_are_written(report):
