@@ -590,7 +590,7 @@ def _upper_bound_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str
                 continue
             ours, (mean, std) = float(np.mean([r["final"] for r in runs])), mean_and_std(np.array(values))
             share = f"{ours / mean:.0%}" if mean > 0 else "–"
-            start = [r["curve"][0]["value"] for r in bound if r["curve"] and r["curve"][0]["step"] == 0]
+            start = [v for v in (value_at(r, 0) for r in bound) if v is not None]
             untrained = f"{np.mean(start):.1f}" if start else "–"
             rows.append(f"| {env} | {algo} | {ours:.1f} | {name} {mean:.1f} ± {std:.1f} (n={len(values)}) at "
                         f"{step:,} | {untrained} | {share} |")  # fmt: skip
