@@ -407,6 +407,17 @@ def _header(out: Path, records: Sequence[Mapping[str, Any]]) -> list[str]:
     ]
 
 
+def _mean_std(values: Sequence[float]) -> str:
+    """``"mean ± std"`` to one decimal; the mean alone for one value, whose spread is unknown, not 0."""
+    mean, std = mean_and_std(np.asarray(values, dtype=float))
+    return f"{mean:.1f}" if len(values) == 1 else f"{mean:.1f} ± {std:.1f}"
+
+
+def _plural(n: int, noun: str) -> str:
+    """``"1 seed"``, ``"3 seeds"``."""
+    return f"{n} {noun}" + ("s" if n != 1 else "")
+
+
 def _final_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str], unequal: Mapping) -> list[str]:
     lines = ["## Final performance (mean ± std over seeds)", "", "| env | " + " | ".join(algos) + " |",
              "|---|" + "---|" * len(algos)]  # fmt: skip
@@ -417,9 +428,8 @@ def _final_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str], une
             if not runs:
                 cells.append("–")
                 continue
-            mean, std = mean_and_std(np.array([r["final"] for r in runs]))
             mark = " †" if not runs[0]["pbrl"] else ""
-            cells.append(f"{mean:.1f} ± {std:.1f} (n={len(runs)}){mark}")
+            cells.append(f"{_mean_std([r['final'] for r in runs])} (n={len(runs)}){mark}")
         lines.append(f"| {env}{f' {_UNEQUAL}' if env in unequal else ''} | " + " | ".join(cells) + " |")
     if any(not r[0]["pbrl"] for r in groups.values()):
         lines += ["", "† not PbRL: trained on the true reward (the upper bound)."]
@@ -588,11 +598,11 @@ def _upper_bound_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str
             values = [v for v in (value_at(r, step) for r in bound) if v is not None]
             if not values:
                 continue
-            ours, (mean, std) = float(np.mean([r["final"] for r in runs])), mean_and_std(np.array(values))
+            ours, mean = float(np.mean([r["final"] for r in runs])), float(np.mean(values))
             share = f"{ours / mean:.0%}" if mean > 0 else "–"
             start = [v for v in (value_at(r, 0) for r in bound) if v is not None]
             untrained = f"{np.mean(start):.1f}" if start else "–"
-            rows.append(f"| {env} | {algo} | {ours:.1f} | {name} {mean:.1f} ± {std:.1f} (n={len(values)}) at "
+            rows.append(f"| {env} | {algo} | {ours:.1f} | {name} {_mean_std(values)} (n={len(values)}) at "
                         f"{step:,} | {untrained} | {share} |")  # fmt: skip
     return section(
         "Against the upper bound: the true reward at the same step",
@@ -611,10 +621,8 @@ def _paper_table(groups: Mapping) -> list[str]:
         found = paper_result(algo, runs[0]["task"], runs[0]["teacher"])
         if found is None:
             continue
-        mean, std = mean_and_std(np.array([r["final"] for r in runs]))
-        seeds = f"{len(runs)} seed" + ("s" if len(runs) > 1 else "")
-        ours = (f"{mean:.1f} ± {std:.1f} ({seeds}, preset {runs[0]['plan']['preset']}, "
-                f"{runs[0]['steps']:,} steps)")  # fmt: skip
+        ours = (f"{_mean_std([r['final'] for r in runs])} ({_plural(len(runs), 'seed')}, "
+                f"preset {runs[0]['plan']['preset']}, {runs[0]['steps']:,} steps)")  # fmt: skip
         volume = "" if found.labels is None else f", {found.labels:,} labels"
         paper = f"{found.mean:g} ± {found.std:g} ({found.runs} runs, {found.table}{volume})"
         rows.append(f"| {env} | {algo} | {ours} | {paper} |")
@@ -652,9 +660,9 @@ def _paper_average_table(groups: Mapping) -> list[str]:
         found = paper_average(algo, task)
         if found is None:
             continue
-        mean, std = mean_and_std(np.array([r["final"] for r in runs]))
         teachers = sorted({r["teacher"].removeprefix("mistake") for r in runs}, key=float)
-        ours = f"{mean:.1f} ± {std:.1f} ({len(runs)} runs; eps {', '.join(teachers)})"
+        pooled_runs = _plural(len(runs), "run")
+        ours = f"{_mean_std([r['final'] for r in runs])} ({pooled_runs}; eps {', '.join(teachers)})"
         rows.append(f"| {task} | {algo} | {ours} | {found.mean:g} ± {found.std:g} ({found.runs} runs) |")
     rates = ", ".join(f"{e:g}" for e in MAIN_TABLE_ERROR_RATES)
     return section(

@@ -251,7 +251,13 @@ def test_the_paper_cells_of_the_trade_off_tables_say_their_feedback_volume(tmp_p
     text = write_report(tmp_path, repetitions=50).read_text()
     line = row(text, "Next to the paper", "| PbRL/Hammer-mistake0.2-v0 | rime |")
     assert line.endswith("| 41.2 ± 48 (5 runs, the error-rate trade-off table, 20,000 labels) |")
-    assert "| 30.0 ± 0.0 (1 seed, preset cpu, 1,000 steps) |" in line  # one seed, not "1 seeds"
+    # one seed, not "1 seeds"; and no "± 0.0": one run has no spread to show
+    assert "| 30.0 (1 seed, preset cpu, 1,000 steps) |" in line
+    final = row(text, "Final performance", "| PbRL/Hammer-mistake0.2-v0 |")
+    assert "| 30.0 (n=1) |" in final and "| 10.0 (n=1) |" in final and "±" not in final
+    assert row(text, "Next to the paper's main table", "| Hammer | rime |").startswith(
+        "| Hammer | rime | 30.0 (1 run; eps 0.2) |"
+    )
     # Quadruped at 0.3: PEBBLE's number at the protocol's 4000 labels (2N), not the robust-methods table's 125
     assert paper.paper_result("pebble", "Quadruped-walk", "mistake0.3") == paper.PaperResult(
         165.0, 35.0, 5, "the feedback-volume trade-off table", 4000
