@@ -504,7 +504,8 @@ def _uneven_seeds_note(groups: Mapping, envs: Sequence[str], algos: Sequence[str
         counts = {env: len(groups[env, algo]) for env in envs if (env, algo) in groups}
         if len(set(counts.values())) > 1:
             listed = ", ".join(f"{env}: {n}" for env, n in counts.items())
-            notes.append(f"- {algo} uses its first {min(counts.values())} runs of each env ({listed})")
+            first = _plural(min(counts.values()), "run")
+            notes.append(f"- {algo} uses its first {first} of each env ({listed})")
     if not notes:
         return []
     return ["Uneven seed counts: aggregates over several envs take the same number of runs from each.",

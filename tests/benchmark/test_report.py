@@ -372,10 +372,11 @@ def test_figures_are_written(report):
 
 
 def test_aggregates_say_when_they_cut_an_algorithms_runs_to_its_smallest_seed_count(tmp_path):
-    seeds = {"mistake0.3": 4, "mistake0.1": 2}
-    for algo in ("rime", "pebble"):
-        for teacher, n in seeds.items():
-            for seed in range(n if algo == "rime" else 3):
+    seeds = {("rime", "mistake0.3"): 4, ("rime", "mistake0.1"): 2, ("pebble", "mistake0.3"): 3,
+             ("pebble", "mistake0.1"): 3, ("surf", "mistake0.3"): 3, ("surf", "mistake0.1"): 1}  # fmt: skip
+    for algo in ("rime", "pebble", "surf"):
+        for teacher in ("mistake0.3", "mistake0.1"):
+            for seed in range(seeds[(algo, teacher)]):
                 folder = tmp_path / "cells" / f"{algo}__{teacher}__seed{seed}"
                 folder.mkdir(parents=True)
                 write_json(
@@ -384,7 +385,9 @@ def test_aggregates_say_when_they_cut_an_algorithms_runs_to_its_smallest_seed_co
     text = write_report(tmp_path, seed=0, repetitions=50).read_text()
     note = ("- rime uses its first 2 runs of each env (PbRL/Walker-walk-mistake0.1-v0: 2, "
             "PbRL/Walker-walk-mistake0.3-v0: 4)")  # fmt: skip
-    assert note in text.split("## IQM")[1].split("\n## ")[0]
+    notes = text.split("## IQM")[1].split("\n## ")[0]
+    assert note in notes
+    assert "- surf uses its first 1 run of each env (" in notes  # not "1 runs"
     assert "- pebble uses" not in text
 
 
