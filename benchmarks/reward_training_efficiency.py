@@ -12,7 +12,10 @@ on, the cpu preset resolved for ``--task``, built and warmed up by ``benchmarks/
   layer's input gradient not needed) divided by its time;
 - the matrix product's rate, and their ratio (1.0: the epoch runs at the speed of its matrix products);
 - the share of the epoch each kind of operation takes (torch.profiler): what a rewrite that computes the
-  same could still remove is what is not matrix products.
+  same could still remove is what is not matrix products;
+- before/after, in the same run: the session's time with each minibatch in one forward-and-backward pass
+  (``chunk_pairs`` 0, the trainer before the chunking) and in chunks of each ``--chunks`` size, taken in
+  turn, and each one's speed-up over the one pass.
 
 One torch thread, as the runner's cells. Run it beside what else runs on the machine: the ratio is
 measured in one process, so contention affects both sides alike.
@@ -35,6 +38,8 @@ from torch import nn
 from torch.profiler import ProfilerActivity, profile
 
 from pbrl_envs.benchmark.cell import provenance, write_json
+from rime_agent.preferences import PreferenceDataset
+from rime_agent.reward_training import RewardTrainer
 
 HIDDEN = 256
 """Width of the timed matrix product: the reward network's hidden layers."""
@@ -63,12 +68,34 @@ def epoch_flops(members: nn.ModuleList, judged: int, trained: int, length: int) 
     return total
 
 
+def chunk_comparison(
+    trainer: RewardTrainer, data: PreferenceDataset, chunks: list[int], repetitions: int
+) -> dict[int, float]:
+    """Median seconds of a session at each ``chunk_pairs``, the sizes taken in turn ``repetitions`` times.
+
+    The trainer keeps training between the sessions (the time of an epoch does not depend on the weights);
+    its own chunk size is restored afterwards.
+    """
+    own, times = trainer.chunk_pairs, {c: [] for c in chunks}
+    for _ in range(repetitions):
+        for chunk in chunks:
+            trainer.chunk_pairs = chunk
+            start = time.perf_counter()
+            trainer.train_session(data)
+            times[chunk].append(time.perf_counter() - start)
+    trainer.chunk_pairs = own
+    return {c: float(np.median(t)) for c, t in times.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="Quadruped-walk")
     parser.add_argument("--labels", type=int, default=1024)
     parser.add_argument("--epochs", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--chunks", type=int, nargs="*", default=[16, 32, 64],
+                        help="chunk_pairs to time against the one pass (0)")  # fmt: skip
+    parser.add_argument("--repetitions", type=int, default=3, help="sessions timed per chunk size")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -83,6 +110,7 @@ def main() -> None:
         trained.append(int(stats.used.sum()))
     epoch = float(np.median(seconds))
     effective = epoch_flops(model.members, n, int(np.median(trained)), length) / epoch / 1e9
+    chunk_seconds = chunk_comparison(trainer, data, [0, *args.chunks], args.repetitions)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         trainer.train_session(data)
     total = sum(e.self_cpu_time_total for e in prof.key_averages())
@@ -96,13 +124,19 @@ def main() -> None:
         "input_dim": model.obs_dim + model.act_dim, "members": len(model.members), "epoch_seconds": seconds,
         "ms_per_label_epoch": 1000 * epoch / n, "effective_gflops": effective,
         "matmul_gflops": float(np.median(rates)), "ratio_to_matmul": effective / float(np.median(rates)),
-        "matmul_share": matmuls, "top_operations_share": top, "provenance": provenance(),
+        "matmul_share": matmuls, "top_operations_share": top, "default_chunk_pairs": trainer.chunk_pairs,
+        "chunk_session_seconds": {str(c): v for c, v in chunk_seconds.items()},
+        "chunk_speedup": {str(c): chunk_seconds[0] / v for c, v in chunk_seconds.items()},
+        "provenance": provenance(),
     }  # fmt: skip
     print(f"{args.task}: {n} labels, {1000 * epoch / n:.2f} ms per label-epoch; reward training "
           f"{effective:.0f} GFLOP/s against the matrix product's {np.median(rates):.0f} (ratio "
           f"{result['ratio_to_matmul']:.2f}); matrix products {matmuls:.0%} of the epoch")  # fmt: skip
     for name, share in top.items():
         print(f"  {name:40s} {share:6.1%}")
+    for chunk, seconds in chunk_seconds.items():
+        speedup = chunk_seconds[0] / seconds
+        print(f"chunk_pairs {chunk:3d}: {seconds:.2f} s a session, {speedup:.3f}x the one pass")
     if args.out:
         write_json(args.out, result)
 

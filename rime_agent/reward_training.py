@@ -146,6 +146,11 @@ class RewardTrainer:
         adt_drop_rate: ADT's drop-fraction growth per epoch.
         adt_drop_max: ADT's largest drop fraction.
         surf: SURF's cropping and pseudo-label loss, added to every minibatch (``None``: off).
+        chunk_pairs: Pairs per forward-and-backward pass inside a minibatch, whose gradients add up to the
+            minibatch's before its one optimiser step (0: the whole minibatch in one pass). The same
+            gradient, computed where each layer's activations still fit the CPU's cache
+            (``benchmarks/reward_training_efficiency.py``). ADT and SURF, whose losses need the whole
+            minibatch at once, always take it in one pass.
     """
 
     def __init__(
@@ -168,8 +173,12 @@ class RewardTrainer:
         adt_drop_rate: float = 0.003,
         adt_drop_max: float = 0.3,
         surf: SURF | None = None,
+        chunk_pairs: int = 32,
     ) -> None:
+        if chunk_pairs < 0:
+            raise ValueError(f"chunk_pairs must be >= 0 (0: the whole minibatch), got {chunk_pairs}")
         self.model, self.discriminator, self.generator = model, discriminator, generator
+        self.chunk_pairs = chunk_pairs
         self.optimizer = torch.optim.Adam(model.parameters(), lr=learning_rate)
         self.batch_size, self.max_epochs, self.min_epochs = batch_size, max_epochs, min_epochs
         self.stop_accuracy, self.loss, self.tce_order, self.smoothing = (
@@ -302,27 +311,35 @@ class RewardTrainer:
                     return summed, summed
                 return self.surf.returns(self.model, *x, crop.to(device), centre=True)  # type: ignore
 
-            trained1, scored1 = returns(obs1, act1, crop[1])
-            trained0, scored0 = returns(obs0, act0, crop[0])
-            logits = trained1 - trained0
-            y = targets[idx].to(device)
-            per_sample = losses.preference_loss(self.loss, logits, y, self.tce_order, self.smoothing)
-            if drop > 0:
-                with torch.no_grad():
-                    keep = losses.adt_keep_mask(losses.cross_entropy(logits, y), drop)
-            else:
-                keep = torch.ones_like(per_sample, dtype=torch.bool)
-            kept[rows[0][keep[0].cpu().numpy()]] = True
-            member_loss = (per_sample * keep).sum(dim=1) / keep.sum(dim=1).clamp_min(1)
-            if self.surf is not None:
-                unlabelled = self.surf.unlabelled_loss(self.model, self.batch_size, self.generator)
-                member_loss = member_loss + self.surf.config.loss_weight * unlabelled
+            width = idx.shape[1]
+            whole = drop > 0 or self.surf is not None or self.chunk_pairs == 0
+            step = width if whole else self.chunk_pairs
             self.optimizer.zero_grad()
-            member_loss.sum().backward()
+            member_loss = torch.zeros(members, device=device)
+            for low in range(0, width, step):
+                part = rows[:, low : low + step]
+                trained1, scored1 = returns(obs1, act1, crop[1], part)
+                trained0, scored0 = returns(obs0, act0, crop[0], part)
+                logits = trained1 - trained0
+                y = targets[idx[:, low : low + step]].to(device)
+                per_sample = losses.preference_loss(self.loss, logits, y, self.tce_order, self.smoothing)
+                if drop > 0:  # one pass (whole): the mask ranks the minibatch's losses
+                    with torch.no_grad():
+                        keep = losses.adt_keep_mask(losses.cross_entropy(logits, y), drop)
+                    denominator: torch.Tensor | int = keep.sum(dim=1).clamp_min(1)
+                else:
+                    keep, denominator = torch.ones_like(per_sample, dtype=torch.bool), width
+                kept[part[0][keep[0].cpu().numpy()]] = True
+                part_loss = (per_sample * keep).sum(dim=1) / denominator
+                if self.surf is not None:  # one pass (whole)
+                    unlabelled = self.surf.unlabelled_loss(self.model, self.batch_size, self.generator)
+                    part_loss = part_loss + self.surf.config.loss_weight * unlabelled
+                part_loss.sum().backward()
+                member_loss += part_loss.detach()
+                c, k = losses.hard_accuracy((scored1 - scored0).detach(), y)
+                correct, counted = correct + c, counted + k
             self.optimizer.step()
-            c, k = losses.hard_accuracy((scored1 - scored0).detach(), y)
-            correct, counted = correct + c, counted + k
-            total_loss, batches = total_loss + float(member_loss.detach().mean()), batches + 1
+            total_loss, batches = total_loss + float(member_loss.mean()), batches + 1
         accuracy = correct / counted if counted else math.nan  # only ties: no evidence to stop on
         return accuracy, total_loss / batches, kept, batches
 

@@ -70,6 +70,14 @@ def test_predict_rewards_does_not_depend_on_the_chunk():
     np.testing.assert_allclose(whole, expected, rtol=1e-6)
 
 
+def test_pair_logits_are_the_preference_logits_in_any_chunk_size():
+    model = RewardEnsemble(3, 1, hidden_dim=16, generator=torch.Generator().manual_seed(0))
+    data, _ = synthetic(70)
+    expected = model.preference_logits(*(torch.from_numpy(a) for a in data.pairs)).detach()
+    for chunk in (1, 32, 1000):  # chunks that divide 70, do not, and exceed it
+        torch.testing.assert_close(model.pair_logits(data.pairs, chunk=chunk), expected, rtol=1e-6, atol=1e-6)
+
+
 def test_pebble_training_learns_a_clean_problem():
     data, _ = synthetic(256)
     t = trainer(Discriminator(use_lower=False, use_upper=False), max_epochs=30, min_epochs=1)
@@ -280,3 +288,33 @@ def test_build_reward_learner_hands_the_config_to_the_trainer_and_discriminator(
                     env.feedback_left)  # fmt: skip
     _, t = build_reward_learner(paper, 3, 1, torch.Generator().manual_seed(0))
     assert (t.discriminator.semantics, t.discriminator.rho_ema, t.discriminator.rho) == ("paper", 0.0, None)
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 20])
+def test_a_minibatch_taken_in_chunks_trains_what_one_pass_trains(chunk):
+    # 70 pairs, batch 32: minibatches of 32, 32 and 6, cut into chunks that do not divide them
+    data, _ = synthetic(70, noise=0.2)
+    whole = trainer(Discriminator(), max_epochs=4, min_epochs=4, chunk_pairs=0)
+    chunked = trainer(Discriminator(), max_epochs=4, min_epochs=4, chunk_pairs=chunk)
+    passes = {"whole": 0, "chunked": 0}
+    for name, t in (("whole", whole), ("chunked", chunked)):
+        def count(*_, name=name):
+            passes[name] += 1
+        t.model.members[0][0].register_forward_hook(count)
+    for _ in range(2):
+        a, b = whole.train_session(data), chunked.train_session(data)
+        assert [e.trusted for e in a.trajectory] == [e.trusted for e in b.trajectory]
+        assert [e.flipped for e in a.trajectory] == [e.flipped for e in b.trajectory]
+        assert [e.accuracy for e in a.trajectory] == [e.accuracy for e in b.trajectory]
+        np.testing.assert_allclose([e.loss for e in a.trajectory], [e.loss for e in b.trajectory], rtol=1e-5)
+        assert (a.used == b.used).all() and (a.flipped == b.flipped).all()
+    for p, q in zip(whole.model.parameters(), chunked.model.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+    # member 0 in each of the 8 epochs: the same judging pass, then 2 sides of each training pass
+    chunks = sum(-(-width // chunk) for width in (32, 32, 6))
+    assert passes["chunked"] - passes["whole"] == 8 * 2 * (chunks - 3)
+
+
+def test_a_negative_chunk_is_refused():
+    with pytest.raises(ValueError, match=r"chunk_pairs must be >= 0 .*got -1"):
+        trainer(Discriminator(), chunk_pairs=-1)
