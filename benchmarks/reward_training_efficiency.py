@@ -13,9 +13,10 @@ on, the cpu preset resolved for ``--task``, built and warmed up by ``benchmarks/
 - the matrix product's rate, and their ratio (1.0: the epoch runs at the speed of its matrix products);
 - the share of the epoch each kind of operation takes (torch.profiler): what a rewrite that computes the
   same could still remove is what is not matrix products;
-- before/after, in the same run: the session's time with each minibatch in one forward-and-backward pass
-  (``chunk_pairs`` 0, the trainer before the chunking) and in chunks of each ``--chunks`` size, taken in
-  turn, and each one's speed-up over the one pass.
+- before/after, in the same run: the session's time with ``chunk_pairs`` 0 (the trainer before the
+  chunking: each minibatch in one forward-and-backward pass, the judging pass 512 pairs at a time) and
+  with each ``--chunks`` size (minibatch and judging pass in chunks of that many pairs), taken in turn,
+  and each one's speed-up over the trainer before.
 
 One torch thread, as the runner's cells. Run it beside what else runs on the machine: the ratio is
 measured in one process, so contention affects both sides alike.
@@ -94,7 +95,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--chunks", type=int, nargs="*", default=[16, 32, 64],
-                        help="chunk_pairs to time against the one pass (0)")  # fmt: skip
+                        help="chunk_pairs to time against 0 (before)")  # fmt: skip
     parser.add_argument("--repetitions", type=int, default=3, help="sessions timed per chunk size")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
@@ -136,7 +137,7 @@ def main() -> None:
         print(f"  {name:40s} {share:6.1%}")
     for chunk, seconds in chunk_seconds.items():
         speedup = chunk_seconds[0] / seconds
-        print(f"chunk_pairs {chunk:3d}: {seconds:.2f} s a session, {speedup:.3f}x the one pass")
+        print(f"chunk_pairs {chunk:3d}: {seconds:.2f} s a session, {speedup:.3f}x the trainer before")
     if args.out:
         write_json(args.out, result)
 

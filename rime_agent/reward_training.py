@@ -50,6 +50,10 @@ if TYPE_CHECKING:
     from rime_agent.config import RIMEConfig
 
 
+_UNCHUNKED_JUDGING = 512
+"""Pairs per chunk of the judging pass with ``chunk_pairs=0`` (the trainer before the chunking)."""
+
+
 @dataclass(frozen=True)
 class EpochStats:
     """One reward-training epoch: the discriminator's threshold and what it decided (``epochs.csv``)."""
@@ -147,10 +151,11 @@ class RewardTrainer:
         adt_drop_max: ADT's largest drop fraction.
         surf: SURF's cropping and pseudo-label loss, added to every minibatch (``None``: off).
         chunk_pairs: Pairs per forward-and-backward pass inside a minibatch, whose gradients add up to the
-            minibatch's before its one optimiser step (0: the whole minibatch in one pass). The same
-            gradient, computed where each layer's activations still fit the CPU's cache
+            minibatch's before its one optimiser step, and per chunk of the judging pass. The same
+            gradients and logits, computed where each layer's activations still fit the CPU's cache
             (``benchmarks/reward_training_efficiency.py``). ADT and SURF, whose losses need the whole
-            minibatch at once, always take it in one pass.
+            minibatch at once, always take it in one pass. 0: the trainer before the chunking, each
+            minibatch in one pass and the judging pass 512 pairs at a time.
     """
 
     def __init__(
@@ -239,7 +244,7 @@ class RewardTrainer:
             tau = rho = uncertainty = beta = math.nan
             used, flipped, targets = torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool), labels
             if self.discriminator.active:
-                logits = self.model.pair_logits(data.pairs)
+                logits = self.model.pair_logits(data.pairs, self.chunk_pairs or _UNCHUNKED_JUDGING)
                 selection = self.discriminator.judge(logits, labels, self.epochs, flip)
                 used, flipped = selection.used, selection.flipped
                 beta, rho, uncertainty = selection.beta, selection.rho, selection.uncertainty

@@ -310,9 +310,10 @@ def test_a_minibatch_taken_in_chunks_trains_what_one_pass_trains(chunk):
         assert (a.used == b.used).all() and (a.flipped == b.flipped).all()
     for p, q in zip(whole.model.parameters(), chunked.model.parameters(), strict=True):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
-    # member 0 in each of the 8 epochs: the same judging pass, then 2 sides of each training pass
-    chunks = sum(-(-width // chunk) for width in (32, 32, 6))
-    assert passes["chunked"] - passes["whole"] == 8 * 2 * (chunks - 3)
+    # member 0 in each of the 8 epochs, 2 sides each: the judging pass over all 70 pairs (one chunk of up to
+    # 512 without chunking), then each training pass
+    chunks = -(-70 // chunk) + sum(-(-width // chunk) for width in (32, 32, 6))
+    assert passes == {"whole": 8 * 2 * (1 + 3), "chunked": 8 * 2 * chunks}
 
 
 def test_a_negative_chunk_is_refused():
