@@ -297,6 +297,8 @@ class RewardTrainer:
         obs0, act0, obs1, act1 = data.pairs
         device = self.model.device
         starts = range(0, m, self.batch_size)
+        whole = drop > 0 or self.surf is not None or self.chunk_pairs == 0  # ADT and SURF: one pass
+        chunk = self.batch_size if whole else self.chunk_pairs
         for start in starts if max_batches is None else starts[:max_batches]:
             idx = order[:, start : start + self.batch_size]  # (E, B)
             rows = idx.numpy()
@@ -317,25 +319,23 @@ class RewardTrainer:
                 return self.surf.returns(self.model, *x, crop.to(device), centre=True)  # type: ignore
 
             width = idx.shape[1]
-            whole = drop > 0 or self.surf is not None or self.chunk_pairs == 0
-            step = width if whole else self.chunk_pairs
             self.optimizer.zero_grad()
             member_loss = torch.zeros(members, device=device)
-            for low in range(0, width, step):
-                part = rows[:, low : low + step]
+            for low in range(0, width, chunk):
+                part = rows[:, low : low + chunk]
                 trained1, scored1 = returns(obs1, act1, crop[1], part)
                 trained0, scored0 = returns(obs0, act0, crop[0], part)
                 logits = trained1 - trained0
-                y = targets[idx[:, low : low + step]].to(device)
+                y = targets[idx[:, low : low + chunk]].to(device)
                 per_sample = losses.preference_loss(self.loss, logits, y, self.tce_order, self.smoothing)
                 if drop > 0:  # one pass (whole): the mask ranks the minibatch's losses
                     with torch.no_grad():
                         keep = losses.adt_keep_mask(losses.cross_entropy(logits, y), drop)
-                    denominator: torch.Tensor | int = keep.sum(dim=1).clamp_min(1)
-                else:
-                    keep, denominator = torch.ones_like(per_sample, dtype=torch.bool), width
-                kept[part[0][keep[0].cpu().numpy()]] = True
-                part_loss = (per_sample * keep).sum(dim=1) / denominator
+                    kept[part[0][keep[0].cpu().numpy()]] = True
+                    part_loss = (per_sample * keep).sum(dim=1) / keep.sum(dim=1).clamp_min(1)
+                else:  # the chunks' sums over the minibatch's width: its mean
+                    kept[part[0]] = True
+                    part_loss = per_sample.sum(dim=1) / width
                 if self.surf is not None:  # one pass (whole)
                     unlabelled = self.surf.unlabelled_loss(self.model, self.batch_size, self.generator)
                     part_loss = part_loss + self.surf.config.loss_weight * unlabelled
