@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import zlib
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -70,6 +71,23 @@ BUDGET_TOLERANCE = 0.05
 the larger (means over seeds of the labels charged)."""
 
 _UNEQUAL = "‡"
+
+
+def interval_rng(seed: int, *key: str) -> np.random.Generator:
+    """The bootstrap generator of one interval, named by ``key`` (what it estimates: table, envs, algorithms).
+
+    Each interval draws from its own generator, seeded by the report's seed and its key, so that an
+    interval depends only on its own runs, the seed and the repetitions: adding a folder, an env or an
+    algorithm to a report leaves every other row's interval as it was.
+
+    Example:
+        >>> walker = ("iqm", "PbRL/Walker-walk-mistake0.3-v0", "rime")
+        >>> bool(interval_rng(0, *walker).random() == interval_rng(0, *walker).random())
+        True
+        >>> bool(interval_rng(0, *walker).random() == interval_rng(0, "iqm", "Hammer", "rime").random())
+        False
+    """
+    return np.random.default_rng([seed, zlib.crc32("\x1f".join(key).encode())])
 
 
 def _group(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str], list[Mapping[str, Any]]]:
@@ -108,12 +126,15 @@ def write_report(
         ValueError: If two folders hold a cell of the same algorithm, env and seed (tag one of them), or an
             overhead file is not a measurement.
     """
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"the bootstrap's seed must be an integer >= 0, got {seed!r}")
+    if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
+        raise ValueError(f"the bootstrap's repetitions must be an integer >= 1, got {repetitions!r}")
     out = Path(out)
     overheads = _overheads(overhead)
     records, left_out, order, sources = _gather(out, include)
     if not records:
         raise FileNotFoundError(f"{out} holds no finished cell (cells/*/record.json)")
-    rng = np.random.default_rng(seed)
     names = display_names(order)
     records = [{**r, "cell": {**r["cell"], "algo": names[r["cell"]["algo"]]}} for r in records]
     groups = _group(records)
@@ -125,8 +146,8 @@ def write_report(
     lines += _checks(groups, envs, algos, unequal)
     lines += _labels_table(groups, envs, algos)
     lines += _final_table(groups, envs, algos, unequal)
-    lines += _iqm_tables(groups, envs, algos, rng, repetitions)
-    lines += _improvement_table(groups, envs, algos, rng, repetitions, unequal)
+    lines += _iqm_tables(groups, envs, algos, seed, repetitions)
+    lines += _improvement_table(groups, envs, algos, seed, repetitions, unequal)
     lines += diagnostics_table(groups, envs, algos)
     lines += threshold_table(groups, envs, algos)
     lines += first_session_flips_table(groups, envs, algos)
@@ -461,7 +482,7 @@ def _normaliser(record: Mapping[str, Any]) -> float | None:
 
 
 def _iqm_tables(
-    groups: Mapping, envs: Sequence[str], algos: Sequence[str], rng, repetitions: int
+    groups: Mapping, envs: Sequence[str], algos: Sequence[str], seed: int, repetitions: int
 ) -> list[str]:
     lines = ["## IQM with 95% stratified-bootstrap intervals", "",
              "rliable's interquartile mean and percentile stratified-bootstrap intervals "
@@ -475,7 +496,7 @@ def _iqm_tables(
             if m is None:
                 cells.append("–")
                 continue
-            ci = stratified_bootstrap(iqm, m, rng, repetitions)
+            ci = stratified_bootstrap(iqm, m, interval_rng(seed, "iqm", env, algo), repetitions)
             cells.append(f"{ci.estimate:.1f} [{ci.low:.1f}, {ci.high:.1f}]")
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     lines.append("")
@@ -484,6 +505,7 @@ def _iqm_tables(
         for algo in algos:
             ran = [env for env in envs if (env, algo) in groups]
             m = _matrix(groups, ran, algo, scale=True)
+            rng = interval_rng(seed, "iqm", *ran, algo)
             ci = None if m is None else stratified_bootstrap(iqm, m, rng, repetitions)
             row.append("–" if ci is None else f"{ci.estimate:.3f} [{ci.low:.3f}, {ci.high:.3f}]")
             counts.append(str(len(ran)))
@@ -513,7 +535,7 @@ def _uneven_seeds_note(groups: Mapping, envs: Sequence[str], algos: Sequence[str
 
 
 def _improvement_table(
-    groups: Mapping, envs: Sequence[str], algos: Sequence[str], rng, repetitions: int, unequal: Mapping
+    groups: Mapping, envs: Sequence[str], algos: Sequence[str], seed: int, repetitions: int, unequal: Mapping
 ) -> list[str]:
     pbrl = _pbrl_algos(groups, algos)
     if len(pbrl) < 2:
@@ -526,26 +548,27 @@ def _improvement_table(
         shared = [e for e in envs if (e, x) in groups and (e, y) in groups]
         if not shared:
             continue
-        lines.append(f"| {x} | {y} | {_improvement(groups, shared, x, y, rng, repetitions, unequal)} | "
+        lines.append(f"| {x} | {y} | {_improvement(groups, shared, x, y, seed, repetitions, unequal)} | "
                      f"{len(shared)} |")  # fmt: skip
     if any(_UNEQUAL in line for line in lines[4:]):
         lines += ["", f"{_UNEQUAL} X and Y used budgets more than {BUDGET_TOLERANCE:.0%} apart on at least "
                   "one of these envs: not a comparison at equal feedback."]  # fmt: skip
-    return [*lines, ""] + _improvement_per_env(groups, envs, pbrl, rng, repetitions, unequal)
+    return [*lines, ""] + _improvement_per_env(groups, envs, pbrl, seed, repetitions, unequal)
 
 
 def _improvement(
-    groups: Mapping, envs: Sequence[str], x: str, y: str, rng, repetitions: int, unequal: Mapping
+    groups: Mapping, envs: Sequence[str], x: str, y: str, seed: int, repetitions: int, unequal: Mapping
 ) -> str:
     """P(X > Y) over ``envs`` with its interval, every run of each env, marked if the budgets differ."""
     finals = [[np.array([r["final"] for r in groups[env, algo]]) for env in envs] for algo in (x, y)]
+    rng = interval_rng(seed, "improvement", *envs, x, y)
     ci = probability_of_improvement_per_task_interval(*finals, rng, repetitions)
     mark = f" {_UNEQUAL}" if _differ(unequal, envs, x, y) else ""
     return f"{ci.estimate:.2f} [{ci.low:.2f}, {ci.high:.2f}]{mark}"
 
 
 def _improvement_per_env(
-    groups: Mapping, envs: Sequence[str], pbrl: Sequence[str], rng, repetitions: int, unequal: Mapping
+    groups: Mapping, envs: Sequence[str], pbrl: Sequence[str], seed: int, repetitions: int, unequal: Mapping
 ) -> list[str]:
     """P(X > Y) on each env alone, for each pair once (P(Y > X) is 1 - P(X > Y)); only with several envs."""
     rows = []
@@ -553,7 +576,7 @@ def _improvement_per_env(
         for x, y in itertools.combinations(pbrl, 2):
             if (env, x) not in groups or (env, y) not in groups:
                 continue
-            p = _improvement(groups, [env], x, y, rng, repetitions, unequal)
+            p = _improvement(groups, [env], x, y, seed, repetitions, unequal)
             rows.append(f"| {env} | {x} | {y} | {p} | {len(groups[env, x])} / {len(groups[env, y])} |")
     return section(
         "Probability of improvement per env, 95% intervals",

@@ -472,12 +472,12 @@ def test_the_legend_of_a_figure_covers_no_axis_whatever_rows_it_takes(tmp_path):
     plt.close(fig)
 
 
-def test_the_figures_docstring_examples_run():
+@pytest.mark.parametrize("module", ["figures", "report"])
+def test_the_docstring_examples_run(module):
     import doctest
+    import importlib
 
-    from pbrl_envs.benchmark import figures
-
-    result = doctest.testmod(figures)
+    result = doctest.testmod(importlib.import_module(f"pbrl_envs.benchmark.{module}"))
     assert result.attempted > 0 and result.failed == 0
 
 
@@ -650,3 +650,45 @@ def test_where_a_cells_time_goes_shares_of_the_reported_parts_and_the_runner_s_e
     assert row(text, "Where", "| PbRL/Walker-walk-mistake0.3-v0 | pebble |") == (
         "| PbRL/Walker-walk-mistake0.3-v0 | pebble | 2 | 5.0 | – | – | – | – | 1% |"
     )  # reports no parts
+
+
+def iqm_cells(text: str, env: str) -> dict[str, str]:
+    """The IQM table's cells of ``env``'s row, by algorithm."""
+    header = row(text, "IQM", "| env |").strip("|").split("|")[1:]
+    cells = row(text, "IQM", f"| {env} |").strip("|").split("|")[1:]
+    return {algo.strip(): cell.strip() for algo, cell in zip(header, cells, strict=True)}
+
+
+def test_an_interval_depends_only_on_its_own_runs_whatever_else_the_report_holds(tmp_path):
+    rng = np.random.default_rng(3)
+    runs = {algo: [float(v) for v in rng.uniform(100, 900, 8).round()] for algo in ("rime", "pebble")}
+    alone, joined = tmp_path / "alone", tmp_path / "joined"
+    for folder in (alone, joined):
+        for algo, finals in runs.items():
+            write_cells(folder, algo, "mistake0.3", finals)
+    # Another env whose rows the report writes first, and another algorithm on the same env.
+    for algo in ("rime", "pebble"):
+        write_cells(joined, algo, "mistake0.1", [float(v) for v in rng.uniform(100, 900, 5).round()])
+    write_cells(joined, "surf", "mistake0.3", [float(v) for v in rng.uniform(100, 900, 6).round()])
+    first = write_report(alone, seed=7, repetitions=200).read_text()
+    second = write_report(joined, seed=7, repetitions=200).read_text()
+    env = "PbRL/Walker-walk-mistake0.3-v0"
+    assert row(second, "IQM", "| PbRL/Walker-walk-mistake0.1-v0 |")  # written before the 0.3 row
+    before, after = iqm_cells(first, env), iqm_cells(second, env)
+    assert before["rime"] != before["pebble"] and "[" in before["rime"]
+    assert {a: after[a] for a in before} == before
+    # P(pebble > rime) on the 0.3 env alone: the one-env aggregate there, the per-env row here.
+    alone_p = row(first, "Probability", "| pebble | rime |").split("|")[3].strip()
+    joined_p = row(second, "Probability of improvement per env", f"| {env} | pebble | rime |")
+    assert joined_p.split("|")[4].strip() == alone_p
+    # Another seed draws other intervals (the seed is used, not ignored).
+    other = write_report(alone, seed=8, repetitions=200).read_text()
+    assert iqm_cells(other, env) != before
+
+
+@pytest.mark.parametrize(("option", "value"), [("seed", -1), ("seed", True), ("repetitions", 0)])
+def test_a_bad_bootstrap_setting_is_refused_before_anything_is_written(tmp_path, option, value):
+    write_cells(tmp_path, "rime", "mistake0.3", [700.0, 500.0])
+    with pytest.raises(ValueError, match=f"the bootstrap's {option} must be an integer >= ., got {value}"):
+        write_report(tmp_path, **{option: value})
+    assert not (tmp_path / "report.md").exists()
