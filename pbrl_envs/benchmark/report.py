@@ -57,6 +57,7 @@ from pbrl_envs.benchmark.session_tables import (
     threshold_table,
     timing_table,
 )
+from pbrl_envs.benchmark.settings import int_at_least
 from pbrl_envs.benchmark.stats import (
     iqm,
     mean_and_std,
@@ -123,13 +124,13 @@ def write_report(
     Raises:
         FileNotFoundError: If ``out`` holds no finished cell, or an included folder or overhead file does
             not exist.
-        ValueError: If two folders hold a cell of the same algorithm, env and seed (tag one of them), or an
-            overhead file is not a measurement.
+        ValueError: If ``seed`` is not an int >= 0 or ``repetitions`` not one >= 1, if two folders hold a
+            cell of the same algorithm, env and seed (tag one of them), or if an overhead file is not a
+            measurement.
     """
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"the bootstrap's seed must be an integer >= 0, got {seed!r}")
-    if isinstance(repetitions, bool) or not isinstance(repetitions, int) or repetitions < 1:
-        raise ValueError(f"the bootstrap's repetitions must be an integer >= 1, got {repetitions!r}")
+    for name, value, low in (("seed", seed, 0), ("repetitions", repetitions, 1)):
+        if (allowed := int_at_least(low)(value)) is not None:
+            raise ValueError(f"the bootstrap's {name} must be {allowed}, got {value!r}")
     out = Path(out)
     overheads = _overheads(overhead)
     records, left_out, order, sources = _gather(out, include)

@@ -25,7 +25,14 @@ DEVICE_PATTERN = re.compile(r"cpu|auto|mps|cuda(:[0-9]+)?")
 """Torch devices a cell may be given."""
 
 
-def _int(low: int) -> Callable[[Any], str | None]:
+def int_at_least(low: int) -> Callable[[Any], str | None]:
+    """A check of an int ``>= low`` (a bool is not one): ``None`` if the value is one, else what is allowed.
+
+    Example:
+        >>> int_at_least(1)(0), int_at_least(1)(True), int_at_least(1)(3)
+        ('an int >= 1', 'an int >= 1', None)
+    """
+
     def check(value: Any) -> str | None:
         ok = isinstance(value, int) and not isinstance(value, bool) and value >= low
         return None if ok else f"an int >= {low}"
@@ -93,13 +100,13 @@ def _checks() -> dict[str, Callable[[Any], str | None]]:
         "envs": _names,
         "seeds": _seeds,
         "preset": _choice(*PRESET_SCHEDULES),
-        "steps": _int(1),
-        "eval_every": _int(0),
-        "eval_episodes": _int(1),
+        "steps": int_at_least(1),
+        "eval_every": int_at_least(0),
+        "eval_episodes": int_at_least(1),
         "out": _text,
         "backend": _choice(*BACKENDS),
-        "workers": _int(1),
-        "threads": _int(1),
+        "workers": int_at_least(1),
+        "threads": int_at_least(1),
         "device": _device,
         "ray_address": _text,
         "cpus_per_cell": _number(0, strict=True),

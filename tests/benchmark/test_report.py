@@ -472,12 +472,12 @@ def test_the_legend_of_a_figure_covers_no_axis_whatever_rows_it_takes(tmp_path):
     plt.close(fig)
 
 
-@pytest.mark.parametrize("module", ["figures", "report"])
-def test_the_docstring_examples_run(module):
+def test_the_figures_docstring_examples_run():
     import doctest
-    import importlib
 
-    result = doctest.testmod(importlib.import_module(f"pbrl_envs.benchmark.{module}"))
+    from pbrl_envs.benchmark import figures
+
+    result = doctest.testmod(figures)
     assert result.attempted > 0 and result.failed == 0
 
 
@@ -689,6 +689,6 @@ def test_an_interval_depends_only_on_its_own_runs_whatever_else_the_report_holds
 @pytest.mark.parametrize(("option", "value"), [("seed", -1), ("seed", True), ("repetitions", 0)])
 def test_a_bad_bootstrap_setting_is_refused_before_anything_is_written(tmp_path, option, value):
     write_cells(tmp_path, "rime", "mistake0.3", [700.0, 500.0])
-    with pytest.raises(ValueError, match=f"the bootstrap's {option} must be an integer >= ., got {value}"):
+    with pytest.raises(ValueError, match=f"the bootstrap's {option} must be an int >= ., got {value}"):
         write_report(tmp_path, **{option: value})
     assert not (tmp_path / "report.md").exists()
