@@ -15,7 +15,15 @@ slope of log seconds against log labels; 1 is linear), and what a whole run's re
 for candidate budgets at the task's session size and the preset's epochs (each session's cost read off the
 measured per-label cost). One torch thread, as the runner's cells.
 
+With ``--schedule N [N ...]`` it times whole schedules instead: one learner through ``max(N)`` sessions of
+the task's session size (its mistake-0.3 protocol's), each adding that many synthetic pairs and training
+``--epochs`` epochs on every pair held, as a run's sessions do (no warm-up session: a run's first session
+starts cold too). A schedule of ``N`` sessions is the first ``N`` of them, so every schedule is measured in
+the same run, and their ratio is read off it; the minutes are scaled to the preset's epochs a session.
+
     python benchmarks/session_cost.py --out benchmarks/results/session_cost.json
+    python benchmarks/session_cost.py --schedule 10 21 \
+        --out benchmarks/results/session_cost_metaworld_density.json
 """
 
 from __future__ import annotations
@@ -46,29 +54,74 @@ def warmed_up_learner(
     trainer after the warm-up, which gives the optimiser its state and the discriminator its first
     statistics).
     """
+    config = reward_config(
+        task, algo, labels, labels, (("reward.max_epochs", epochs), ("reward.min_epochs", epochs))
+    )
+    obs, act, answer = synthetic_pairs(task, labels, seed)
+    _, length, obs_dim = obs.shape[1:]
+    ids = np.arange(labels)
+    data = PreferenceDataset(length, obs_dim, act_dim := act.shape[-1])
+    data.add(obs[0], act[0], obs[1], act[1], answer, ids, ids, ids + labels)
+    model, trainer = build_reward_learner(config, obs_dim, act_dim, torch.Generator().manual_seed(seed))
+    trainer.max_epochs = trainer.min_epochs = 1
+    trainer.train_session(data)  # warm-up
+    trainer.max_epochs = trainer.min_epochs = epochs
+    return model, trainer, data
+
+
+def synthetic_pairs(task: str, labels: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``labels`` pairs of random segments of ``task``'s shapes and their mistake-0.3 labels.
+
+    Returns ``obs (2, labels, H, obs_dim)``, ``act (2, labels, H, act_dim)`` and the labels, given by a
+    hidden linear reward of the observations through a mistake-0.3 teacher seeded with ``seed``.
+    """
     env = gym.make(pbrl_envs.env_id(task, "oracle")).unwrapped
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     length = env.segment_length  # the labelled segments; the agent stores no margin without SURF
     env.close()
-    config = reward_config(
-        task, algo, labels, labels, (("reward.max_epochs", epochs), ("reward.min_epochs", epochs))
-    )
     rng = np.random.default_rng(seed)
-    generator = torch.Generator().manual_seed(seed)
     obs = rng.normal(size=(2, labels, length, obs_dim)).astype(np.float32)
     act = rng.uniform(-1, 1, size=(2, labels, length, act_dim)).astype(np.float32)
     weights = rng.normal(size=obs_dim).astype(np.float32)
     rewards = obs @ weights  # (2, N, H)
     teacher = pbrl_envs.make_teacher("mistake0.3", seed=seed)
     ids = np.arange(labels)
-    answer = teacher.label(rewards[0], rewards[1], ids, ids + labels, float(rewards.mean()))
-    data = PreferenceDataset(length, obs_dim, act_dim)
-    data.add(obs[0], act[0], obs[1], act[1], answer.labels, ids, ids, ids + labels)
-    model, trainer = build_reward_learner(config, obs_dim, act_dim, generator)
-    trainer.max_epochs = trainer.min_epochs = 1
-    trainer.train_session(data)  # warm-up
-    trainer.max_epochs = trainer.min_epochs = epochs
-    return model, trainer, data
+    return obs, act, teacher.label(rewards[0], rewards[1], ids, ids + labels, float(rewards.mean())).labels
+
+
+def timed_schedule(
+    task: str, algo: str, sessions: int, per_session: int, epochs: int, seed: int
+) -> list[dict[str, float]]:
+    """Seconds of each of ``sessions`` sessions of one learner, each adding ``per_session`` pairs.
+
+    Every session trains exactly ``epochs`` epochs on every pair held so far, as a run's sessions train on
+    every label asked; the config is the ``cpu`` preset of ``algo`` resolved for a budget of
+    ``sessions * per_session`` labels in sessions of ``per_session``.
+    """
+    labels = sessions * per_session
+    config = reward_config(
+        task, algo, labels, per_session, (("reward.max_epochs", epochs), ("reward.min_epochs", epochs))
+    )
+    obs, act, answer = synthetic_pairs(task, labels, seed)
+    _, length, obs_dim = obs.shape[1:]
+    data = PreferenceDataset(length, obs_dim, act_dim := act.shape[-1])
+    _, trainer = build_reward_learner(config, obs_dim, act_dim, torch.Generator().manual_seed(seed))
+    rows = []
+    for k in range(sessions):
+        new = slice(k * per_session, (k + 1) * per_session)
+        ids = np.arange(new.start, new.stop)
+        data.add(obs[0, new], act[0, new], obs[1, new], act[1, new], answer[new], ids, ids, ids + labels)
+        start = time.perf_counter()
+        stats = trainer.train_session(data)
+        rows.append({"session": k + 1, "labels": len(data), "epochs": stats.epochs,
+                     "seconds": time.perf_counter() - start})  # fmt: skip
+    return rows
+
+
+def schedule_minutes(rows: list[dict[str, float]], sessions: int, epochs: tuple[int, ...]) -> list[float]:
+    """Minutes of the first ``sessions`` of ``rows``, each scaled from its measured to ``epochs`` epochs."""
+    seconds = sum(r["seconds"] / r["epochs"] for r in rows[:sessions])
+    return [seconds * e / 60 for e in epochs]
 
 
 def timed_session(task: str, algo: str, labels: int, epochs: int, seed: int) -> dict[str, float]:
@@ -96,43 +149,83 @@ def main() -> None:
     parser.add_argument("--budgets", type=int, nargs="+", default=[1000, 2000, 5000, 10000, 20000])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--schedule",
+        type=int,
+        nargs="+",
+        default=None,
+        help="time whole schedules of these many sessions (the first is the baseline)",
+    )
+    parser.add_argument(
+        "--per-session",
+        type=int,
+        default=None,
+        help="labels a session with --schedule (default: the task's mistake-0.3 protocol)",
+    )
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     if min(args.labels) < 1 or args.epochs < 1:
         parser.error(f"--labels and --epochs must be >= 1, got {args.labels} and {args.epochs}")
+    if min(args.schedule or [1]) < 1 or (args.per_session is not None and args.per_session < 1):
+        parser.error(f"--schedule and --per-session must be >= 1, got {args.schedule} and {args.per_session}")
     torch.set_num_threads(args.threads)
     protocol = pbrl_envs.protocol_for(args.task, 0.3)
     preset = reward_config(args.task, "rime", protocol.total_feedback, protocol.feedback_per_session, ())
     result: dict = {"task": args.task, "epochs": args.epochs, "threads": args.threads, "algos": {},
                     "environment": provenance()}  # fmt: skip
+    epochs = (preset.reward.min_epochs, preset.reward.max_epochs)
+    if args.schedule is not None:
+        run_schedules(args, result, args.per_session or protocol.feedback_per_session, epochs)
+    else:
+        run_sizes(args, result, protocol.feedback_per_session, epochs)
+    if args.out is not None:
+        unused = {"out"} | ({"labels", "budgets"} if args.schedule is not None else set())
+        result["command"] = "python benchmarks/session_cost.py " + " ".join(
+            f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
+            for k, v in vars(args).items() if k not in unused and v is not None
+        ) + f" --out {args.out}"  # fmt: skip
+        write_json(args.out, result)
+        print(f"\nwrote {args.out}")
+
+
+def run_schedules(args: argparse.Namespace, result: dict, per_session: int, epochs: tuple[int, int]) -> None:
+    """``--schedule``: every schedule's reward training, timed in one learner's sessions per algorithm."""
+    result.update(per_session=per_session, preset_epochs=list(epochs))
+    print(f"reward training of whole schedules on {args.task}: sessions of {per_session} labels, "
+          f"{args.epochs} epochs timed a session, {args.threads} torch thread(s)")  # fmt: skip
+    for algo in args.algos:
+        rows = timed_schedule(args.task, algo, max(args.schedule), per_session, args.epochs, args.seed)
+        minutes = {str(n): schedule_minutes(rows, n, epochs) for n in args.schedule}
+        base = str(args.schedule[0])
+        ratios = {n: m[0] / minutes[base][0] for n, m in minutes.items()}
+        result["algos"][algo] = {"sessions": rows, "schedule_minutes": minutes, "ratio_to_first": ratios}
+        print(f"\n{algo}: session | labels held | s/session")
+        for r in rows:
+            print(f"  {r['session']:>3} | {r['labels']:>6} | {r['seconds']:7.2f}")
+        for n, (low, high) in minutes.items():
+            print(f"  {n:>3} sessions ({int(n) * per_session} labels), {epochs[0]}-{epochs[1]} epochs each: "
+                  f"{low:6.1f} - {high:6.1f} min, {ratios[n]:.2f}x {base} sessions")  # fmt: skip
+
+
+def run_sizes(args: argparse.Namespace, result: dict, per_session: int, epochs: tuple[int, int]) -> None:
+    """The default: one timed session per ``--labels`` size, and candidate budgets' run costs from it."""
+    low, high = epochs
     print(f"reward training per session on {args.task}, {args.epochs} epochs, {args.threads} torch thread(s)")
     for algo in args.algos:
         rows = [timed_session(args.task, algo, n, args.epochs, args.seed) for n in args.labels]
         x, y = np.log([r["labels"] for r in rows]), np.log([r["seconds"] for r in rows])
         exponent = float(np.polyfit(x, y, 1)[0])
         largest = rows[-1]["us_per_label_epoch"]
-        runs = {
-            str(b): [run_cost(largest, b, protocol.feedback_per_session, e)
-                     for e in (preset.reward.min_epochs, preset.reward.max_epochs)]
-            for b in args.budgets
-        }  # fmt: skip
+        runs = {str(b): [run_cost(largest, b, per_session, e) for e in (low, high)] for b in args.budgets}
         result["algos"][algo] = {"sessions": rows, "growth_exponent": exponent, "run_minutes": runs}
         print(f"\n{algo}: labels held | s/session | s/epoch | us per label-epoch")
         for r in rows:
             print(f"  {r['labels']:>6} | {r['seconds']:9.2f} | {r['seconds'] / r['epochs']:7.2f} | "
                   f"{r['us_per_label_epoch']:7.1f}")  # fmt: skip
         print(f"  growth exponent (1 = linear): {exponent:.2f}")
-        print(f"  a run's reward training, sessions of {protocol.feedback_per_session}, "
-              f"{preset.reward.min_epochs}-{preset.reward.max_epochs} epochs each:")  # fmt: skip
-        for budget, (low, high) in runs.items():
-            print(f"    {int(budget):>6} labels: {low:6.1f} - {high:6.1f} min")
-    if args.out is not None:
-        result["command"] = "python benchmarks/session_cost.py " + " ".join(
-            f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, list) else v}"
-            for k, v in vars(args).items() if k != "out" and v is not None
-        ) + f" --out {args.out}"  # fmt: skip
-        write_json(args.out, result)
-        print(f"\nwrote {args.out}")
+        print(f"  a run's reward training, sessions of {per_session}, {low}-{high} epochs each:")
+        for budget, (a, b) in runs.items():
+            print(f"    {int(budget):>6} labels: {a:6.1f} - {b:6.1f} min")
 
 
 if __name__ == "__main__":

@@ -15,30 +15,50 @@ of 1000-step episodes follow Walker, Meta-World tasks follow Button-press, and s
 Reacher, Pusher) ask 1,000 labels, 100 every 5,000 steps, over 500k steps.
 
 Scaling to a shorter run (:meth:`Protocol.scaled`, what ``pbrl-bench`` gives every algorithm of a cell, and
-what rime_agent's ``cpu`` and ``demo`` presets use). One rule, applied in this order:
+what rime_agent's ``cpu`` and ``demo`` presets use). One rule, applied in this order, with
+``span = total_steps - pre-training``:
 
 1. Pre-training (``seed_steps + unsupervised_steps``) ends by a third of the run: if it is longer, both
    parts shrink in proportion (rounded down). Runs of the protocol's length are never affected.
-2. A run shorter than the protocol's asks at most :data:`MAX_SCALED_SESSIONS` (10) sessions, each of the
-   protocol's size: where the protocol has more (Meta-World's 200), the budget is cut to
-   ``10 * feedback_per_session`` and the protocol's interval grows in proportion
-   (``every * sessions // 10``), so that the fewer sessions still span the protocol's feedback phase.
-   Every other protocol has 10 sessions or fewer and is not changed by this rule.
+2. A run shorter than the protocol's keeps the protocol's label density where that leaves at least
+   :data:`MIN_SCALED_SESSIONS` (10) sessions, and otherwise keeps (up to) 10 sessions: it asks
+   ``min(sessions, max(10, paced))`` sessions of the protocol's size, where ``paced = span // every - 1``
+   is how many sessions rule 3 places at the protocol's own interval (``paced + 1`` intervals fit in the
+   span). A budget of more sessions is cut to ``sessions * feedback_per_session``. A protocol of 10
+   sessions or fewer (every one but Meta-World's 200) is never cut by this rule.
 3. The sessions: ``sessions = ceil(total_feedback / feedback_per_session)``, the first right after
    pre-training, then one every ``feedback_every = max(100, min(every, spread))`` steps, where
-   ``spread = (total_steps - pre-training) // (sessions + 1)``, rounded down to a multiple of 100: the
-   whole budget is asked, and the last session still leaves an interval of training after it.
+   ``spread = span // (sessions + 1)``, rounded down to a multiple of 100: the whole budget is asked, and
+   the last session still leaves an interval of training after it. Where rule 2 kept the paced sessions,
+   ``spread >= every`` and the protocol's interval stays.
 4. Where even 100-step intervals cannot fit every session (a run of a few thousand steps), the budget
    shrinks to the whole sessions that fit: ``total_feedback = min(total, fit * per_session)`` with
-   ``fit = (total_steps - pre-training) // feedback_every``.
+   ``fit = span // feedback_every``.
 
 Labels per session and evaluation are never changed. Scaling a scaled protocol to the same length changes
-nothing. Walker-walk at mistake 0.3 scaled to 120k steps keeps its 1,000 labels, 100 a session, every
-10,000 steps after 10,000 steps of pre-training; Button-press at mistake 0.3 gets the same (20,000 labels
-in 200 sessions cut to 1,000 in 10). Why 10: a session trains the reward model on every label held, so a
-run's reward training grows with the square of its session count (measured in
-``benchmarks/results/session_cost.json``); 200 sessions would cost a cpu-scale run hours. The rule is
-:func:`_scaled_pretraining` and :func:`_scaled_sessions`.
+nothing (the run is then not shorter than its protocol, and rule 3 keeps its interval). What the rule gives
+the paper's tasks at rime_agent's ``cpu`` length, 120k steps (pre-training 1,000 + 9,000, span 110,000):
+
+- Walker-walk at mistake 0.3 (1,000 labels, 100 every 20,000): only ``110000 // 20000 - 1 = 4`` sessions
+  fit at the protocol's interval, so rule 2 keeps all 10 and rule 3 brings them closer,
+  ``110000 // 11 = 10,000`` steps apart: 1,000 labels (the whole budget), 100 every 10,000 steps from step
+  10,000 to 100,000. Cheetah-run and Quadruped-walk (10 sessions, every 20,000 and 30,000) the same: the
+  whole budget every 10,000 steps.
+- Button-press at mistake 0.3 (20,000 labels, 100 every 5,000, 200 sessions): ``110000 // 5000 - 1 = 21``
+  sessions fit at the paper's interval: 2,100 labels, 100 every 5,000 steps from step 10,000 to 110,000,
+  the paper's label density for as long as the run lasts (Sweep-into the same; Hammer at mistake 0.2,
+  200 a session: 4,200 labels; at 0.3, 400 a session: 8,400). At mistake 0.1 (sessions of 50): 1,050.
+
+So the rule is the same for both: the paper's schedule of a task, as far as a shorter run can hold it at
+its own pace, but never fewer than 10 sessions while 10 fit. Why the floor: Walker's paper budget spans
+its whole 1M-step run, so the paper's density at 120k would be 4 sessions, 400 labels; a cpu run keeps
+its 10 sessions (every budget of 10 sessions or fewer is kept whole, as before). Why not 10 sessions for
+Meta-World too (this rule's earlier form): its paper budget is 5,000 steps a session, and 10 sessions,
+1,000 labels, were 5% of it at 12% of the steps. The cost: a session trains the reward model on every
+label held, so a run's reward training grows with the square of its session count
+(``benchmarks/results/session_cost.json``); 21 sessions of 100 cost about 4.2 times 10 of them
+(``benchmarks/results/session_cost_metaworld_density.json``). The rule is :func:`_scaled_pretraining`
+and :func:`_scaled_sessions`.
 """
 
 from __future__ import annotations
@@ -53,9 +73,10 @@ MIN_SESSION_INTERVAL = 100
 """The shortest interval between feedback sessions that :meth:`Protocol.scaled` makes, in env steps (also
 the multiple intervals are rounded down to)."""
 
-MAX_SCALED_SESSIONS = 10
-"""The most feedback sessions a run shorter than its protocol asks (rule 2 of :meth:`Protocol.scaled`): the
-session count of every protocol but Meta-World's (whose 200 sessions are cut to this many)."""
+MIN_SCALED_SESSIONS = 10
+"""The fewest feedback sessions rule 2 of :meth:`Protocol.scaled` cuts a shorter run's protocol to, where
+fewer would fit at the protocol's own interval: the session count of every protocol but Meta-World's (so
+none of them is cut, and Meta-World's 200 are cut to no fewer than 10)."""
 
 PRETRAINING_SHARE = 3
 """Scaled pre-training ends by ``total_steps // PRETRAINING_SHARE``."""
@@ -120,8 +141,10 @@ class Protocol:
 
         Args:
             total_steps: The run's length.
-            cap_sessions: Apply rule 2 (at most :data:`MAX_SCALED_SESSIONS` sessions in a shorter run);
-                ``False`` keeps a budget someone chose explicitly.
+            cap_sessions: Apply rule 2 (a shorter run asks at most ``max(10, paced)`` sessions, those
+                that fit at the protocol's interval). ``False`` keeps a budget someone chose explicitly:
+                rule 3 still spaces its sessions (closer, down to 100 steps apart, if they must be) and
+                rule 4 cuts only what does not fit even then.
 
         Raises:
             ValueError: If ``total_steps`` is not a positive int.
@@ -131,6 +154,11 @@ class Protocol:
             >>> walker = protocol_for("Walker-walk", 0.3).scaled(120_000)
             >>> walker.total_feedback, walker.feedback_per_session, walker.feedback_every
             (1000, 100, 10000)
+            >>> button = protocol_for("Button-press", 0.3).scaled(120_000)  # the paper's density, 21 sessions
+            >>> button.total_feedback, button.feedback_every, button.session_steps[::10]
+            (2100, 5000, (10000, 60000, 110000))
+            >>> protocol_for("Button-press", 0.3).scaled(120_000, cap_sessions=False).feedback_every
+            500
             >>> reacher = protocol_for("Reacher", 0.3).scaled(1200)  # pre-training and budget shrink
             >>> reacher.seed_steps, reacher.unsupervised_steps, reacher.total_feedback, reacher.feedback_every
             (40, 360, 800, 100)
@@ -174,9 +202,10 @@ def _scaled_sessions(total: int, per_session: int, every: int, span: int, shorte
     sessions = math.ceil(total / per_session) if total else 0
     if sessions == 0:
         return total, every
-    if shorter and sessions > MAX_SCALED_SESSIONS:  # rule 2: fewer sessions over the protocol's span
-        every = every * sessions // MAX_SCALED_SESSIONS
-        sessions, total = MAX_SCALED_SESSIONS, MAX_SCALED_SESSIONS * per_session
+    paced = max(0, span) // every - 1  # rule 2: the sessions rule 3 places at the protocol's interval
+    kept = max(MIN_SCALED_SESSIONS, paced)
+    if shorter and sessions > kept:
+        sessions, total = kept, kept * per_session
     spread = span // (sessions + 1) // MIN_SESSION_INTERVAL * MIN_SESSION_INTERVAL
     every = max(MIN_SESSION_INTERVAL, min(every, spread))
     fit = max(0, span) // every

@@ -30,14 +30,17 @@ def test_walker_at_the_cpu_length_keeps_its_protocol():
         ("Walker-walk", 0.3, 15_000, (500, 4500, 1000, 900)),
         # Cheetah as Walker: the protocol's 9000 unsupervised steps (RIME's 2000 is the agent's, not this).
         ("Cheetah-run", 0.3, 120_000, (1000, 9000, 1000, 10_000)),
-        # Button-press: 200 sessions in a shorter run are cut to 10 (1000 labels), their interval grown to
-        # 5000 * 200 // 10 = 100000; 10 sessions over 110000 steps: 110000 // 11 = 10000.
-        ("Button-press", 0.3, 120_000, (1000, 9000, 1000, 10_000)),
-        # Hammer at mistake 0.2 (200 sessions of 200) at 250k: 2000 labels; 240000 // 11 = 21818 -> 21800.
-        ("Hammer", 0.2, 250_000, (1000, 9000, 2000, 21_800)),
-        # Just below the protocol's length the cut applies (989999 // 11 = 89999 -> 89900); at it, the
-        # protocol's own 200 sessions (the next case).
-        ("Button-press", 0.3, 999_999, (1000, 9000, 1000, 89_900)),
+        # Button-press: of its 200 sessions of 100, 110000 // 5000 - 1 = 21 fit at its 5000-step interval:
+        # 2100 labels, and 110000 // 22 = 5000 keeps the interval.
+        ("Button-press", 0.3, 120_000, (1000, 9000, 2100, 5000)),
+        # Hammer at mistake 0.2 (200 sessions of 200) at 250k: 240000 // 5000 - 1 = 47 sessions, 9400 labels.
+        ("Hammer", 0.2, 250_000, (1000, 9000, 9400, 5000)),
+        # Just below the protocol's length: 989999 // 5000 - 1 = 196 sessions at 5000; at it, the protocol's
+        # own 200 sessions (the next case).
+        ("Button-press", 0.3, 999_999, (1000, 9000, 19_600, 5000)),
+        # At 50k too few fit at the protocol's interval (40000 // 5000 - 1 = 7): 10 sessions,
+        # 40000 // 11 = 3636 -> 3600 apart.
+        ("Button-press", 0.3, 50_000, (1000, 9000, 1000, 3600)),
         # At 1M the protocol's 5000 leaves no room after the 200th session: 990000 // 201 = 4925 -> 4900.
         ("Button-press", 0.3, 1_000_000, (1000, 9000, 20_000, 4900)),
         # Reacher 1200 (the smoke sweep): pre-training 400 (40 + 360); 10 sessions want 800 // 11 = 72 steps
@@ -53,6 +56,76 @@ def test_scaled_values_match_the_rule_by_hand(task, eps, steps, expected):
     p = protocol_for(task, eps).scaled(steps)
     assert (p.seed_steps, p.unsupervised_steps, p.total_feedback, p.feedback_every) == expected
     assert p.feedback_per_session == protocol_for(task, eps).feedback_per_session
+
+
+def test_button_press_at_the_cpu_length_gets_the_papers_label_density():
+    full = protocol_for("Button-press", 0.3)
+    button = full.scaled(120_000)
+    assert (button.total_feedback, button.feedback_per_session, button.feedback_every) == (2100, 100, 5000)
+    assert button.sessions == 21 and button.session_steps == tuple(range(10_000, 110_001, 5000))
+    assert (button.seed_steps, button.unsupervised_steps) == (1000, 9000)
+    # The paper's density: 100 labels every 5000 steps, as its 200 sessions from step 10,000.
+    assert button.session_steps == full.session_steps[:21]
+    # Walker at the same length keeps its whole protocol, 10 sessions (the rule's floor).
+    walker = protocol_for("Walker-walk", 0.3).scaled(120_000)
+    assert (walker.total_feedback, walker.sessions, walker.feedback_every) == (1000, 10, 10_000)
+
+
+PAPER_AT_120K = {
+    # (task, eps): (labels, per session, sessions, every); every schedule starts at step 10,000.
+    ("Walker-walk", 0.1): (500, 50, 10, 10_000), ("Walker-walk", 0.2): (1000, 100, 10, 10_000),
+    ("Walker-walk", 0.3): (1000, 100, 10, 10_000), ("Cheetah-run", 0.1): (500, 50, 10, 10_000),
+    ("Cheetah-run", 0.2): (1000, 100, 10, 10_000), ("Cheetah-run", 0.3): (1000, 100, 10, 10_000),
+    ("Quadruped-walk", 0.1): (2000, 200, 10, 10_000), ("Quadruped-walk", 0.2): (4000, 400, 10, 10_000),
+    ("Quadruped-walk", 0.3): (4000, 400, 10, 10_000), ("Button-press", 0.1): (1050, 50, 21, 5000),
+    ("Button-press", 0.2): (2100, 100, 21, 5000), ("Button-press", 0.3): (2100, 100, 21, 5000),
+    ("Sweep-into", 0.1): (1050, 50, 21, 5000), ("Sweep-into", 0.2): (2100, 100, 21, 5000),
+    ("Sweep-into", 0.3): (2100, 100, 21, 5000), ("Hammer", 0.1): (2100, 100, 21, 5000),
+    ("Hammer", 0.2): (4200, 200, 21, 5000), ("Hammer", 0.3): (8400, 400, 21, 5000),
+}  # fmt: skip
+"""The paper's tasks at the ``cpu`` length: the dm_control ones keep their 10 sessions, closer together;
+Meta-World's 200 sessions are kept at their 5000-step interval as long as the run allows (21)."""
+
+
+@pytest.mark.parametrize(("task", "eps"), list(PAPER_AT_120K))
+def test_every_paper_task_at_the_cpu_length(task, eps):
+    p = protocol_for(task, eps).scaled(120_000)
+    schedule = (p.total_feedback, p.feedback_per_session, p.sessions, p.feedback_every)
+    assert schedule == PAPER_AT_120K[task, eps]
+    assert p.pretraining_steps == 10_000
+
+
+def test_every_registered_env_s_scaled_schedule_fits_and_keeps_the_protocol_s_density():
+    lengths = [1200, 15_000, 50_000, 120_000, 250_000, 600_000, 999_999, 1_000_000, 2_000_000]
+    ids = [i for i in gym.registry if i.startswith("PbRL/")]
+    assert len(ids) > 1000
+    for env_id, steps in itertools.product(ids, lengths):
+        full = env_protocol(env_id)
+        p = full.scaled(steps)
+        span = steps - p.pretraining_steps
+        paced = span // full.feedback_every - 1  # the sessions that fit at the protocol's own interval
+        sessions = p.session_steps
+        assert p.feedback_per_session == full.feedback_per_session, env_id
+        assert p.total_feedback <= full.total_feedback, env_id
+        if sessions:
+            assert sessions[-1] + p.feedback_every <= steps, (env_id, steps)  # an interval after the last
+        if steps < full.total_steps:
+            # Never more sessions than fit at the protocol's pace, but for the floor of 10 ...
+            assert p.sessions <= max(min(full.sessions, protocol.MIN_SCALED_SESSIONS), paced), (env_id, steps)
+            # ... and never fewer: the protocol's label density, as long as the run allows.
+            assert p.sessions >= min(full.sessions, paced), (env_id, steps)
+            if p.sessions > protocol.MIN_SCALED_SESSIONS:
+                assert p.feedback_every == full.feedback_every, (env_id, steps)
+        assert p.scaled(steps) == p
+
+
+def test_an_explicit_budget_is_not_cut_by_rule_2():
+    full = protocol_for("Button-press", 0.3)
+    kept = full.scaled(120_000, cap_sessions=False)  # 200 sessions, 110000 // 201 = 547 -> 500 apart
+    assert (kept.total_feedback, kept.feedback_every) == (20_000, 500)
+    # Rules 3 and 4 still apply: at 25k (pre-training 833 + 7499) 100-step intervals fit 166 sessions.
+    assert full.scaled(25_000, cap_sessions=False).total_feedback == 16_600
+    assert full.scaled(25_000).total_feedback == 1000  # the env's budget: the floor of 10 sessions
 
 
 def test_a_protocol_at_its_own_length_is_unchanged_when_its_sessions_fit():

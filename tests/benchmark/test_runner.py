@@ -217,6 +217,10 @@ def test_the_runner_enforces_the_scaled_budget_and_records_what_was_refused(tmp_
     assert gym.make(FAST_ENV).unwrapped.feedback_left == 1000  # the env's own budget, for a 500k-step run
     assert record["protocol"]["total_feedback"] == 100  # scaled to 250 steps by Protocol.scaled
     assert record["labels"] == {"budget": 100, "asked": 250, "charged": 100, "skipped": 0, "refused": 150}
+    # A Meta-World cpu cell's budget: the sessions that fit at the paper's 5000-step interval, 21 of 100.
+    button = cell.cell_protocol("PbRL/Button-press-mistake0.3-v0", RunPlan(preset="cpu"))
+    assert (button.total_feedback, button.sessions, button.feedback_every) == (2100, 21, 5000)
+    assert gym.make("PbRL/Button-press-mistake0.3-v0", protocol=button).unwrapped.feedback_left == 2100
 
 
 def test_an_algorithm_that_resets_without_a_seed_meets_the_same_teacher_noise(tmp_path):

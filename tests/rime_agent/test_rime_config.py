@@ -51,8 +51,8 @@ def test_reward_training_follows_the_official_scripts(preset):
     # run_parallel.sh: reward_update 50 / least_reward_update 15 (DMControl), 10 / 5 (Meta-World); the stop
     # rule `epoch > least` on 0-based epochs runs at least least + 2; train_RIME.py's warm-up is
     # int(1/3 * max_feedback / reward_batch * least + 0.5): 50 on Walker, 333 on Button Press and Hammer
-    # (200 sessions); the cpu preset's 10 Meta-World sessions (Protocol.scaled) give int(10 * 5 / 3 + 0.5)
-    metaworld = 333 if preset == "paper" else 17
+    # (200 sessions); the cpu preset's 21 Meta-World sessions (Protocol.scaled) give int(21 * 5 / 3 + 0.5)
+    metaworld = 333 if preset == "paper" else 35
     for env_id, epochs, warmup in [("PbRL/Walker-walk-mistake0.3-v0", (17, 50), 50),
                                    ("PbRL/Button-press-mistake0.3-v0", (7, 10), metaworld),
                                    ("PbRL/Hammer-mistake0.3-v0", (7, 10), metaworld)]:  # fmt: skip
@@ -194,6 +194,10 @@ def test_every_algorithm_resolves_one_schedule_and_budget_on_meta_world(env_id, 
     scaled = env.protocol.scaled(steps)
     expected = (scaled.total_feedback, scaled.feedback_per_session, scaled.feedback_every, scaled.seed_steps,
                 scaled.unsupervised_steps, steps)  # fmt: skip
+    # cpu: the paper's 5000-step interval for 21 sessions (the paper's density); paper: its 200, every 4900.
+    per_session = env.protocol.feedback_per_session
+    sessions, every = {"cpu": (21, 5000), "paper": (200, 4900)}[preset]
+    assert expected == (sessions * per_session, per_session, every, 1000, 9000, steps)
     runner = AlgorithmConfig(total_steps=steps, preset=preset).run_protocol(env)
     for algo in ALGORITHMS:
         standalone = resolve(RIMEConfig.preset(preset, algo), env.task, env.protocol, env.feedback_left)
@@ -221,8 +225,12 @@ def test_the_preset_refuses_a_budget_that_does_not_fit_the_run_on_meta_world(alg
     with pytest.raises(ValueError, match=message):
         resolve(short, env.task, env.protocol, env.feedback_left)
     cut = resolve(short.override({"feedback.total": None}), env.task, env.protocol, env.feedback_left)
-    # The env's budget by rules 2 and 3: 10 sessions of 100, spread over the 16,668 steps left (1500 apart).
+    # The env's budget by rules 2 and 3: only 16668 // 5000 - 1 = 2 sessions fit at the protocol's interval,
+    # so the rule's floor, 10 sessions of 100, spread over the 16,668 steps left (1500 apart).
     assert (cut.feedback.total, cut.feedback.every) == (1000, 1500)
+    # At 120k the env's budget is cut to the sessions that fit at the paper's interval: 21 of 100.
+    cpu = resolve(whole.override({"feedback.total": None}), env.task, env.protocol, env.feedback_left)
+    assert (cpu.feedback.total, cpu.feedback.per_session, cpu.feedback.every) == (2100, 100, 5000)
 
 
 def test_the_runner_s_protocol_decides_the_schedule_of_every_variant():
@@ -352,10 +360,10 @@ def test_entry_points_build_each_variant():
     assert agent.config.algo == "pebble-tce" and agent.config.reward.loss == "tce" and agent.seed == 3
 
 
-def test_an_explicit_budget_is_not_cut_to_ten_sessions():
+def test_an_explicit_budget_is_not_cut_by_the_scaling_rule():
     env = gym.make("PbRL/Button-press-mistake0.3-v0").unwrapped
     cut = resolve(RIMEConfig.preset("cpu"), env.task, env.protocol, env.feedback_left)
-    assert (cut.feedback.total, cut.feedback.every) == (1000, 10_000)  # the protocol's 20,000 in 10 sessions
+    assert (cut.feedback.total, cut.feedback.every) == (2100, 5000)  # the protocol's 20,000: 21 sessions fit
     explicit = RIMEConfig.preset("cpu").override({"feedback.total": 2000})
     given = resolve(explicit, env.task, env.protocol, 20_000)
     assert (given.feedback.total, given.feedback.per_session, given.feedback.every) == (2000, 100, 5000)
