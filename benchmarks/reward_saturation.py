@@ -38,7 +38,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from pbrl_envs.benchmark.cell import provenance, write_json
+from pbrl_envs.benchmark.cell import Cell, RunPlan, _CellRun, cell_protocol, provenance, write_json
+from pbrl_envs.benchmark.registry import load_algorithm
 from rime_agent import RIME, RIMEConfig
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.reward_model import RewardEnsemble
@@ -95,26 +96,72 @@ def replay(cell: Path, steps: int, overrides: dict[str, Any]) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def replay_fresh(env_id: str, algo: str, seed: int, steps: int, overrides: dict[str, Any]) -> dict[str, Any]:
+    """The first ``steps`` of the ``cpu`` cell ``pbrl-bench`` would run today (same env, teacher seed,
+    protocol and resolved config, built by the runner's own code), measured; with the pass criteria."""
+    cell = Cell(env_id, algo, seed)
+    plan = RunPlan(preset="cpu", overrides={algo: overrides} if overrides else {})
+    with tempfile.TemporaryDirectory(prefix="reward_saturation_") as cell_dir:
+        protocol = cell_protocol(env_id, plan)
+        run = _CellRun.build(cell, plan, Path(cell_dir), load_algorithm(algo), protocol, False)
+        timeline, targets = _instrument(run.agent, steps)
+        run.close()
+    result = {
+        "env_id": env_id, "algo": algo, "seed": seed, "steps": steps, "overrides": overrides,
+        "protocol": {"total_feedback": protocol.total_feedback, "per_session": protocol.feedback_per_session,
+                     "every": protocol.feedback_every},
+        "resolved_config": run.agent.config_dict(), "warm_start_targets": targets, "timeline": timeline,
+    }  # fmt: skip
+    return {**result, "criteria": criteria(timeline)}
+
+
+def criteria(timeline: list[dict[str, Any]]) -> dict[str, Any]:
+    """Issue 40's replay criteria: session 1's first epoch flips at most 10%, session 2's first epoch
+    loss below 1.5, no epoch at ln 2 (within 0.001), every member's saturated share below 10%."""
+    epochs = [row for row in timeline if row["when"] == "epoch"]
+    first = {row["session"]: row for row in reversed(epochs)}
+    labels = {row["session"]: row["labels"] for row in timeline if row["when"] == "before"}
+    flips = first[1]["flipped"] / labels[1] if 1 in first else math.nan
+    loss2 = first[2]["loss"] if 2 in first else math.nan
+    at_ln2 = sum(abs(row["loss"] - math.log(2)) < 1e-3 for row in epochs)
+    saturated = max((m["saturated"] for row in timeline for m in row["members"]), default=math.nan)
+    return {
+        "session1_first_epoch_flipped": flips, "session2_first_epoch_loss": loss2, "epochs_at_ln2": at_ln2,
+        "epochs": len(epochs), "max_saturated_share": saturated,
+        "passes": bool(flips <= 0.10 and loss2 < 1.5 and at_ln2 == 0 and saturated < 0.10),
+    }  # fmt: skip
+
+
 def _instrumented_run(
     meta: dict[str, Any], config: RIMEConfig, steps: int, run_dir: Path
 ) -> tuple[list[dict[str, Any]], dict[str, int]]:
     """The run with the reward trainer's warm start, sessions and epochs measured: (timeline, targets)."""
     agent = RIME(meta["env_id"], config, seed=meta["seed"], run_dir=run_dir, env_kwargs=meta["env_kwargs"])
+    timeline, targets = _instrument(agent, steps)
+    agent.env.close()
+    return timeline, targets
+
+
+def _instrument(agent: RIME, steps: int) -> tuple[list[dict[str, Any]], dict[str, int]]:
+    """Train ``agent`` to ``steps`` with its warm start, sessions and epochs measured: (timeline, targets)."""
     trainer = agent.trainer
     targets = {"count": 0, "at_plus_one": 0, "at_minus_one": 0}
     timeline: list[dict[str, Any]] = []
     current: dict[str, Any] = {}
     warm_start_step, train_session, run_epoch = trainer.warm_start_step, trainer.train_session, trainer._epoch
 
-    def counted_warm_start(obs: torch.Tensor, act: torch.Tensor, target: torch.Tensor) -> float:
+    def counted_warm_start(
+        obs: torch.Tensor, act: torch.Tensor, target: torch.Tensor, scale: float = 0.5
+    ) -> float:
         targets["count"] += target.numel()
         targets["at_plus_one"] += int((target >= 1.0).sum())
         targets["at_minus_one"] += int((target <= -1.0).sum())
-        return warm_start_step(obs, act, target)
+        return warm_start_step(obs, act, target, scale)
 
     def measured_session(data: PreferenceDataset) -> Any:
         current["data"] = data
         timeline.append({"when": "before", "session": trainer.sessions + 1, "epoch": None,
+                         "labels": len(data), "step": agent.step,
                          "members": member_stats(agent.reward_model, data)})  # fmt: skip
         first = len(timeline)
         stats = train_session(data)
@@ -132,7 +179,6 @@ def _instrumented_run(
         counted_warm_start, measured_session, measured_epoch
     )
     agent.learn(steps)
-    agent.env.close()
     return timeline, targets
 
 
@@ -142,7 +188,7 @@ def summary_lines(result: dict[str, Any]) -> list[str]:
     lines = [
         f"warm-start targets: {t['count']} ({t['at_plus_one'] / max(t['count'], 1):.3%} at +1, "
         f"{t['at_minus_one'] / max(t['count'], 1):.3%} at -1); epochs matching the cell's losses: "
-        f"{result['epochs_matching_cell']}"
+        f"{result.get('epochs_matching_cell', '-')}"
     ]
     for row in result["timeline"]:
         where = f"s{row['session']} " + ("before" if row["when"] == "before" else f"epoch {row['epoch']}")
@@ -210,13 +256,27 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cell", type=Path, required=True, nargs="+", help="finished cells' folders (work/)")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--cell", type=Path, nargs="+", help="finished cells' folders (work/)")
+    source.add_argument("--fresh", nargs=3, metavar=("ENV_ID", "ALGO", "SEED"),
+                        help="replay the cpu cell pbrl-bench would run today (no finished cell needed)")
     parser.add_argument("--final", action="store_true",
                         help="measure each cell's last reward ensemble from its checkpoint (no replay)")
     parser.add_argument("--steps", type=int, default=20000, help="env steps to replay (default 20000)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
     parser.add_argument("--out", type=Path, help="JSON file to write")
     args = parser.parse_args(argv)
+    if args.fresh is not None:
+        env_id, algo, seed = args.fresh
+        if not seed.isdigit():
+            raise SystemExit(f"--fresh takes ENV_ID ALGO SEED with SEED a non-negative int, got {seed!r}")
+        torch.set_num_threads(1)
+        result = replay_fresh(env_id, algo, int(seed), args.steps, parse_overrides(args.set))
+        print("\n".join(summary_lines(result)))
+        print(json.dumps(result["criteria"]))
+        if args.out is not None:
+            write_json(args.out, {**result, "command": " ".join(sys.argv), "provenance": provenance()})
+        return 0
     needed = ("work/config.json", "work/epochs.csv")
     if args.final:
         needed += ("record.json", "work/checkpoint/state.pt", "work/checkpoint/preferences.npz")

@@ -56,6 +56,7 @@ from rime_agent.reward_training import build_reward_learner
 from rime_agent.run_dir import RunDir, latest_checkpoint, set_aside_outputs
 from rime_agent.sac import act, make_sac, reset_critic
 from rime_agent.timing import Timers, time_parts
+from rime_agent.warm_start import WarmStart
 
 
 def _remake_kwargs(env: gym.Env) -> dict[str, Any]:
@@ -111,7 +112,7 @@ class RIME:
         self.config = cfg = resolve(base, self.pbrl.task, self.pbrl.protocol, self.pbrl.feedback_left)
         self.run_path = Path(run_dir) if run_dir is not None else None
 
-        streams = np.random.SeedSequence(self.seed).spawn(6)
+        streams = np.random.SeedSequence(self.seed).spawn(7)  # the first six as before the seventh
         ints = [int(s.generate_state(1)[0]) for s in streams]
         self.action_rng = np.random.default_rng(streams[0])
         self.query_rng = np.random.default_rng(streams[1])
@@ -146,7 +147,10 @@ class RIME:
         )
         self.reward_model.to(self.device)
         self.intrinsic = StateEntropyReward(
-            cfg.pretrain.knn_k, cfg.pretrain.knn_chunk, cfg.pretrain.log_distance, cfg.warm_start.delta
+            cfg.pretrain.knn_k, cfg.pretrain.knn_chunk, bool(cfg.pretrain.log_distance), cfg.warm_start.delta
+        )
+        self.warm_start = WarmStart(
+            cfg.warm_start, self.trainer, self.intrinsic, self.buffer, np.random.default_rng(streams[6])
         )
         self.data = PreferenceDataset(self.window[1], obs_dim, act_dim)
         self.last_training: tuple[np.ndarray, np.ndarray] | None = None
@@ -168,6 +172,24 @@ class RIME:
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """The policy's action for ``obs`` (SB3's ``predict``; deterministic by default)."""
         return self.model.predict(obs, deterministic=deterministic)[0]
+
+    def reward(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """The members' mean reward ``(N,)`` float32 of transitions ``(N, obs_dim), (N, act_dim)``.
+
+        Actions are the env's, as ``PbRLEnv.segments`` returns them (the agent's own are SB3's [-1, 1]
+        scaled ones, so they are scaled here first). The benchmark runner scores it on held-out pairs.
+        """
+        scaled = self.model.policy.scale_action(np.asarray(act, dtype=np.float32)).astype(np.float32)
+        return self.reward_model.predict_rewards(np.asarray(obs, dtype=np.float32), scaled)
+
+    def reward_saturation(self, obs: np.ndarray, act: np.ndarray) -> float:
+        """The share of the members' outputs on ``(N, .)`` transitions where tanh's slope is under 0.01.
+
+        That is ``|z| > 3`` for the output's pre-activation ``z``, where a member's gradient is cut a
+        hundredfold: an ensemble whose every output is saturated trains at loss ln 2 and learns nothing.
+        """
+        scaled = self.model.policy.scale_action(np.asarray(act, dtype=np.float32)).astype(np.float32)
+        return self.reward_model.saturated_share(np.asarray(obs, dtype=np.float32), scaled)
 
     def learn(self, total_steps: int | None = None) -> RIME:
         """Train until ``total_steps`` (default: ``config.run.total_steps``) env steps; returns ``self``."""
@@ -325,11 +347,13 @@ class RIME:
     def _update(self) -> None:
         if self.step > self.pretrain_end:
             self._baseline_steps()
+        # The step that ends pre-training takes the official update_after_reset's steps (after session 1).
+        steps = self.config.pretrain.updates_after_pretraining if self.step == self.pretrain_end else 1
         with self.timers("sac_update"):
-            self.model.train(gradient_steps=1, batch_size=self.config.sac.batch_size)
+            self.model.train(gradient_steps=steps, batch_size=self.config.sac.batch_size)
         if self.step <= self.pretrain_end and self.config.warm_start.enabled and self.warm_batch is not None:
             with self.timers("warm_start"):
-                loss = self.trainer.warm_start_step(*self.warm_batch)
+                loss = self.warm_start.step(*self.warm_batch)
             self.recent["train/warm_start_loss"].append(loss)
         self.warm_batch = None
 
@@ -397,6 +421,7 @@ class RIME:
             "skipped": int(np.isnan(feedback.labels).sum()), "labels": len(self.data), "epochs": stats.epochs,
             "loss": stats.loss, "adt_drop": stats.drop, **self._spread(),
             **session_diagnostics(self.pbrl, self.data, stats, probs), **self._baseline_diagnostics(),
+            **({"member_resets": stats.member_resets} if self.config.reward.reset_dead_members else {}),
             "reward_seconds": reward_seconds(), "relabel_seconds": relabel_seconds(),
         }  # fmt: skip
         if self.run is not None:

@@ -14,8 +14,8 @@ to the model is small by construction, so filtering them would be circular).
 
 Example:
     >>> from rime_agent.algorithms import ALGORITHMS
-    >>> sorted(ALGORITHMS["pebble"].overrides.items())[:2]
-    [('denoise.lower_bound', False), ('denoise.upper_bound', False)]
+    >>> sorted(ALGORITHMS["pebble"].overrides.items())[:3]
+    [('denoise.lower_bound', False), ('denoise.upper_bound', False), ('reward.min_epochs', 1)]
 """
 
 from __future__ import annotations
@@ -85,6 +85,7 @@ def _runner_settings(config: AlgorithmConfig) -> dict[str, Any]:
 
 rime = _factory("rime")
 pebble = _factory("pebble")
+rime_components_off = _factory("rime-components-off")
 rime_ws_only = _factory("rime-ws-only")
 rime_no_ws = _factory("rime-no-ws")
 rime_no_lower = _factory("rime-no-lower")

@@ -27,6 +27,8 @@ Sampling = Literal["uniform", "disagreement", "entropy"]
 LossName = Literal["ce", "mae", "tce", "label_smoothing"]
 Semantics = Literal["official", "paper"]
 """The discriminator's semantics (:mod:`rime_agent.denoise`)."""
+WarmStartTarget = Literal["official", "paper"]
+"""What the warm start regresses, and how (:mod:`rime_agent.warm_start`)."""
 OFFICIAL_RHO_EMA = 0.9
 """The official KL statistics' EMA (``RunningMeanStd(mode='fixed', lr=0.1)``): the old value's weight."""
 
@@ -135,16 +137,21 @@ class PretrainConfig(_Section):
         unsupervised_steps: Steps of entropy pre-training after the seed steps; None: the env protocol's.
         knn_k: The k of the k-nearest-neighbour entropy estimate (the paper's 5).
         knn_chunk: Replay rows per block of the chunked distance computation (bounds memory).
-        log_distance: Reward log(distance) as in the paper; False: the raw distance (the official code).
+        log_distance: Reward log(distance) as in the paper; False: the raw distance (the official code);
+            None: log only with ``warm_start.target paper`` (the paper's equations throughout).
+        updates_after_pretraining: SAC gradient steps at the step that ends pre-training, after the
+            first feedback session and its relabelling, in place of that step's one (the official
+            ``update_after_reset`` with ``reset_update`` 100, in RIME and PEBBLE alike; 1: none extra).
     """
 
     section: ClassVar[str] = "pretrain"
-    positive: ClassVar[tuple[str, ...]] = ("knn_k", "knn_chunk")
+    positive: ClassVar[tuple[str, ...]] = ("knn_k", "knn_chunk", "updates_after_pretraining")
     seed_steps: int | None = None
     unsupervised_steps: int | None = None
     knn_k: int = 5
     knn_chunk: int = 16384
-    log_distance: bool = True
+    log_distance: bool | None = None
+    updates_after_pretraining: int = 100
 
 
 @dataclass(frozen=True)
@@ -161,7 +168,8 @@ class RewardModelConfig(_Section):
         min_epochs: Fewest epochs in one session; None: 17 DMControl, 7 Meta-World (the official
             ``least_reward_update`` L of 15 and 5: its rule ``epoch > L`` counts epochs from 0), at most
             max_epochs.
-        stop_accuracy: A session stops once training accuracy exceeds this (after min_epochs).
+        stop_accuracy: A session stops once training accuracy exceeds this (after min_epochs): 0.98
+            (train_RIME.py); PEBBLE's variants 0.97 (train_PEBBLE.py).
         warmup_epochs: Epochs of the learning-rate warm-up, linear from 0 and stepped once per epoch over
             the run (every variant; 0: none); None: as train_RIME.py derives it, int(sessions * L / 3 + 0.5)
             with L = min_epochs - 2 (50 on Walker: 10 sessions, L = 15).
@@ -169,6 +177,11 @@ class RewardModelConfig(_Section):
         tce_order: The t of the t-CE loss.
         smoothing: The r of label smoothing.
         relabel_chunk: Transitions per forward pass when relabelling the replay buffer.
+        reset_dead_members: An opt-in guard, not the reference: after each epoch re-initialise a member
+            that is dead (tanh's slope under 0.01 on more than ``dead_saturated_share`` of the labelled
+            steps, or two epochs in a row with its loss within 1e-3 of ln 2) with fresh weights and a
+            fresh Adam state; the resets are counted per session (``member_resets``).
+        dead_saturated_share: The guard's share of saturated labelled steps that makes a member dead.
     """
 
     section: ClassVar[str] = "reward"
@@ -176,7 +189,7 @@ class RewardModelConfig(_Section):
         "ensemble_size", "hidden_dim", "hidden_layers", "learning_rate", "batch_size", "max_epochs",
         "tce_order", "relabel_chunk",
     )  # fmt: skip
-    unit: ClassVar[tuple[str, ...]] = ("stop_accuracy", "smoothing")
+    unit: ClassVar[tuple[str, ...]] = ("stop_accuracy", "smoothing", "dead_saturated_share")
     ensemble_size: int = 3
     hidden_dim: int = 256
     hidden_layers: int = 3
@@ -190,6 +203,8 @@ class RewardModelConfig(_Section):
     tce_order: int = 4
     smoothing: float = 0.1
     relabel_chunk: int = 65536
+    reset_dead_members: bool = False
+    dead_saturated_share: float = 0.9
 
 
 @dataclass(frozen=True)
@@ -268,17 +283,28 @@ class DenoiseConfig(_Section):
 
 @dataclass(frozen=True)
 class WarmStartConfig(_Section):
-    """RIME's warm start: the reward model regresses the normalised intrinsic reward during pre-training.
+    """RIME's warm start: the reward model regresses the k-NN state entropy during pre-training.
 
     Attributes:
         enabled: Warm-start the reward model (and, unless reset_critic says otherwise, keep the critic).
+        target: official (train_RIME.py, which produced the paper's tables): after each SAC update,
+            ``updates`` Adam steps, each on a fresh replay batch with its own k-NN against the whole
+            buffer, of the members' summed MSE to ``((x - mean) / std) / scale``, ``scale`` the larger
+            of ``|(min - mean) / std|`` and ``|(max - mean) / std|`` over the running statistics of SAC's
+            batches; paper (Algorithm 1): one step of half the MSE per SAC update, on SAC's own batch
+            and the clipped reward SAC itself receives, ``clip((x - mean) / (3 std))``.
+        updates: Adam steps per env step of the official target; None: 5 (train_RIME.py).
+        batch_size: Rows of each official step's fresh batch; None: SAC's batch (as there).
         delta: The delta of the clip to (-1 + delta, 1 - delta); the paper's 1e-8 rounds away in float32.
         reset_critic: Re-initialise the critic after pre-training; None: exactly when warm start is off.
     """
 
     section: ClassVar[str] = "warm_start"
-    positive: ClassVar[tuple[str, ...]] = ("delta",)
+    positive: ClassVar[tuple[str, ...]] = ("delta", "updates", "batch_size")
     enabled: bool = True
+    target: WarmStartTarget = "official"
+    updates: int | None = None
+    batch_size: int | None = None
     delta: float = 1e-8
     reset_critic: bool | None = None
 

@@ -111,13 +111,34 @@ def normalise(values: torch.Tensor, stats: RunningMeanStd, delta: float = 1e-8) 
     return scaled.clamp(-1.0 + delta, 1.0 - delta)
 
 
+def official_target(values: torch.Tensor, stats: RunningMeanStd, low: float, high: float) -> torch.Tensor:
+    """train_RIME.py's warm-start target ``((x - mean) / std) / scale``, not clipped.
+
+    ``scale = max(|(low - mean) / std|, |(high - mean) / std|)``, with ``low``/``high`` the smallest and
+    largest value seen in SAC's batches: values inside that range land in [-1, 1]. An amplitude about 2.5
+    times smaller than :func:`normalise`'s on Button-press (std 0.13 against 0.33).
+
+    Example:
+        >>> import torch
+        >>> stats = RunningMeanStd(); stats.update(torch.tensor([1.0, 3.0]))  # mean 2, std 1
+        >>> official_target(torch.tensor([1.0, 2.0, 6.0]), stats, low=1.0, high=6.0).tolist()
+        [-0.25, 0.0, 1.0]
+    """
+    std = max(stats.std, 1e-8)
+    scale = max(abs(low - stats.mean), abs(high - stats.mean)) / std
+    return (values - stats.mean) / std / max(scale, 1e-8)
+
+
 class StateEntropyReward:
     """The pre-training reward of a replay batch: normalised k-NN entropy against the whole buffer.
+
+    The running mean and std (and smallest and largest value) are those of SAC's batches, the
+    statistics the official warm-start target is normalised by (:meth:`target`).
 
     Args:
         k: The k of the k-NN estimate.
         chunk: Buffer rows per distance block.
-        log_distance: Use ``log(distance)`` (the paper's equation); else the raw distance.
+        log_distance: Use ``log(distance)`` (the paper's equation); else the raw distance (official).
         delta: The clip margin of :func:`normalise`.
     """
 
@@ -129,10 +150,32 @@ class StateEntropyReward:
         self.log_distance = log_distance
         self.delta = delta
         self.stats = RunningMeanStd()
+        self.low, self.high = math.inf, -math.inf
+
+    def entropy(self, observations: torch.Tensor, all_observations: torch.Tensor) -> torch.Tensor:
+        """The k-NN entropy estimate ``(B,)`` of a batch ``(B, obs_dim)`` (no statistics updated)."""
+        distance = knn_distance(observations, all_observations, self.k, self.chunk)
+        return torch.log(distance.clamp_min(1e-6)) if self.log_distance else distance
 
     def __call__(self, observations: torch.Tensor, all_observations: torch.Tensor) -> torch.Tensor:
         """Normalised rewards ``(B,)`` of a batch ``(B, obs_dim)``; updates the running statistics."""
-        distance = knn_distance(observations, all_observations, self.k, self.chunk)
-        raw = torch.log(distance.clamp_min(1e-6)) if self.log_distance else distance
+        raw = self.entropy(observations, all_observations)
         self.stats.update(raw)
+        self.low, self.high = min(self.low, float(raw.min())), max(self.high, float(raw.max()))
         return normalise(raw, self.stats, self.delta)
+
+    def target(self, observations: torch.Tensor, all_observations: torch.Tensor) -> torch.Tensor:
+        """The official warm-start target ``(B,)`` of a fresh batch (:func:`official_target`).
+
+        Its own k-NN, normalised by the statistics of SAC's batches, which it leaves as they are.
+        """
+        return official_target(self.entropy(observations, all_observations), self.stats, self.low, self.high)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The running statistics and the range seen."""
+        return {**self.stats.state_dict(), "low": self.low, "high": self.high}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` (one from before the range was kept restores the statistics)."""
+        self.stats.load_state_dict(state)
+        self.low, self.high = float(state.get("low", math.inf)), float(state.get("high", -math.inf))

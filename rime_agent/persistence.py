@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     from rime_agent.reward_model import RewardEnsemble
     from rime_agent.reward_training import RewardTrainer
     from rime_agent.timing import Timers
+    from rime_agent.warm_start import WarmStart
 
 _COUNTERS = (
     "step",
@@ -74,6 +75,7 @@ class Checkpointed(Protocol):
     reward_model: RewardEnsemble
     trainer: RewardTrainer
     intrinsic: StateEntropyReward
+    warm_start: WarmStart
     data: PreferenceDataset
     surf: SURF | None
     action_rng: np.random.Generator
@@ -114,7 +116,8 @@ def agent_state(agent: Checkpointed) -> dict[str, Any]:
         "mid_episode": agent.obs is not None,
         "sac": sac_state(agent.model),
         "trainer": agent.trainer.state_dict(),
-        "intrinsic": agent.intrinsic.stats.state_dict(),
+        "intrinsic": agent.intrinsic.state_dict(),
+        "warm_start": agent.warm_start.state_dict(),
         "action_rng": _rng_state(agent.action_rng),
         "query_rng": _rng_state(agent.query_rng),
         "critic_gen": agent.critic_gen.get_state(),
@@ -157,7 +160,9 @@ def load_checkpoint(agent: Checkpointed, folder: Path) -> None:
             agent.episode += 1  # the env resets into a new episode, so the interrupted one is closed here
         load_sac_state(agent.model, state["sac"])
         agent.trainer.load_state_dict(state["trainer"])
-        agent.intrinsic.stats.load_state_dict(state["intrinsic"])
+        agent.intrinsic.load_state_dict(state["intrinsic"])
+        if "warm_start" in state:  # checkpoints from before the official warm start have none
+            agent.warm_start.load_state_dict(state["warm_start"])
         _set_rng_state(agent.action_rng, state["action_rng"])
         _set_rng_state(agent.query_rng, state["query_rng"])
         agent.critic_gen.set_state(state["critic_gen"])

@@ -52,6 +52,9 @@ Applied to the variants with warm start, where the protocol's unsupervised phase
 such a variant asks its first labels earlier, then at the same interval, the same number per session.
 """
 
+OFFICIAL_WARM_START_UPDATES = 5
+"""train_RIME.py's Adam steps of the warm start per env step, each on a fresh batch with its own k-NN."""
+
 SCHEDULE_FIELDS = (
     "feedback.total", "feedback.per_session", "feedback.every", "pretrain.seed_steps",
     "pretrain.unsupervised_steps",
@@ -180,6 +183,8 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
         "run.eval_every": protocol.eval_every,
         "run.eval_episodes": protocol.eval_episodes,
         "warm_start.reset_critic": not config.warm_start.enabled,
+        "warm_start.updates": OFFICIAL_WARM_START_UPDATES if config.warm_start.target == "official" else 1,
+        "pretrain.log_distance": config.warm_start.target == "paper",
         "denoise.rho_ema": default_rho_ema(config.denoise.semantics),
     }
     for key, value in defaults.items():
@@ -191,6 +196,8 @@ def resolve(config: RIMEConfig, task: TaskSpec, protocol: Protocol, env_budget: 
         config = config.override({"reward.min_epochs": config.reward.max_epochs})  # a given max caps it
     if config.mrn.outer_batch is None:
         config = config.override({"mrn.outer_batch": config.feedback.per_session})
+    if config.warm_start.batch_size is None:
+        config = config.override({"warm_start.batch_size": config.sac.batch_size})
 
     feedback, pretrain, run = config.feedback, config.pretrain, config.run
     if feedback.total > env_budget:

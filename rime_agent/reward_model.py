@@ -19,6 +19,9 @@ import numpy as np
 import torch
 from torch import nn
 
+SATURATED_PREACTIVATION = 3.0
+"""``|z|`` beyond which the output tanh's slope ``1 - tanh(z)^2`` is under 0.01."""
+
 
 def init_linear_(layer: nn.Linear, generator: torch.Generator) -> None:
     """PyTorch's default ``nn.Linear`` initialisation, drawn from ``generator`` instead of the global RNG."""
@@ -151,3 +154,25 @@ class RewardEnsemble(nn.Module):
             mean[i : i + chunk] = rewards.mean(dim=0).cpu().numpy()
             std[i : i + chunk] = rewards.std(dim=0, unbiased=False).cpu().numpy()
         return mean, std
+
+    @torch.no_grad()
+    def saturated_shares(
+        self, obs: np.ndarray, act: np.ndarray, threshold: float = SATURATED_PREACTIVATION, chunk: int = 65536
+    ) -> np.ndarray:
+        """Each member's share ``(E,)`` of saturated outputs on ``(N, .)`` transitions.
+
+        Saturated: the output tanh's pre-activation exceeds ``threshold`` in size (``tanh'(z) < 0.01`` at
+        the default 3), where the member's gradient is all but gone.
+        """
+        saturated = np.zeros(self.ensemble_size)
+        for i in range(0, len(obs), chunk):
+            x = torch.cat([torch.as_tensor(obs[i : i + chunk], device=self.device).float(),
+                           torch.as_tensor(act[i : i + chunk], device=self.device).float()], dim=-1)
+            for e, member in enumerate(self.members):
+                z = member[:-1](x).squeeze(-1)  # the output layer before its tanh
+                saturated[e] += int((z.abs() > threshold).sum())
+        return saturated / len(obs) if len(obs) else np.full(self.ensemble_size, math.nan)
+
+    def saturated_share(self, obs: np.ndarray, act: np.ndarray) -> float:
+        """The share of all members' outputs on ``(N, .)`` transitions that are saturated (see above)."""
+        return float(self.saturated_shares(obs, act).mean())

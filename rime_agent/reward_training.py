@@ -15,7 +15,7 @@ Example:
     >>> import numpy as np, torch
     >>> from rime_agent.denoise import Discriminator
     >>> from rime_agent.preferences import PreferenceDataset
-    >>> from rime_agent.reward_model import RewardEnsemble
+    >>> from rime_agent.reward_model import RewardEnsemble, reinit_
     >>> from rime_agent.reward_training import RewardTrainer
     >>> g = torch.Generator().manual_seed(0)
     >>> trainer = RewardTrainer(RewardEnsemble(3, 1, hidden_dim=16, generator=g), Discriminator(), g,
@@ -44,12 +44,14 @@ from rime_agent import losses
 from rime_agent.baselines.surf import SURF
 from rime_agent.denoise import Discriminator, training_labels
 from rime_agent.preferences import PreferenceDataset
-from rime_agent.reward_model import RewardEnsemble
+from rime_agent.reward_model import RewardEnsemble, reinit_
 
 if TYPE_CHECKING:
     from rime_agent.config import RIMEConfig
 
 
+LN2_TOLERANCE = 1e-3
+"""How close to ln 2 a member's epoch loss is for the guard to count it as predicting nothing."""
 _UNCHUNKED_JUDGING = 512
 """Pairs per chunk of the judging pass with ``chunk_pairs=0`` (the trainer before the chunking)."""
 
@@ -104,6 +106,8 @@ class SessionStats:
     """ADT's drop fraction in the last epoch (0 without ADT)."""
     trajectory: tuple[EpochStats, ...] = ()
     """Every epoch of the session, in order."""
+    member_resets: int = 0
+    """Members the dead-member guard re-initialised in this session (0 without the guard)."""
 
     @property
     def tau_lower_first(self) -> float:
@@ -150,6 +154,9 @@ class RewardTrainer:
         adt_drop_rate: ADT's drop-fraction growth per epoch.
         adt_drop_max: ADT's largest drop fraction.
         surf: SURF's cropping and pseudo-label loss, added to every minibatch (``None``: off).
+        reset_dead_members: After each epoch, re-initialise every dead member (see
+            :meth:`dead_members`) with fresh weights from ``generator`` and a fresh Adam state.
+        dead_saturated_share: The share of saturated labelled steps that makes a member dead.
         chunk_pairs: Pairs per forward-and-backward pass inside a minibatch, whose gradients add up to the
             minibatch's before its one optimiser step, and per chunk of the judging pass. The same
             gradients and logits, computed where each layer's activations still fit the CPU's cache
@@ -179,6 +186,8 @@ class RewardTrainer:
         adt_drop_max: float = 0.3,
         surf: SURF | None = None,
         chunk_pairs: int = 32,
+        reset_dead_members: bool = False,
+        dead_saturated_share: float = 0.9,
     ) -> None:
         if chunk_pairs < 0:
             raise ValueError(f"chunk_pairs must be >= 0 (0: the whole minibatch), got {chunk_pairs}")
@@ -200,6 +209,9 @@ class RewardTrainer:
         """Reward-training epochs so far in the run: the ``t`` of beta_t, ADT's schedule and the warm-up."""
         self.sessions = 0
         """Sessions that trained (ran at least one epoch) so far in the run."""
+        self.reset_dead, self.dead_saturated_share = reset_dead_members, dead_saturated_share
+        self.ln2_epochs = np.zeros(model.ensemble_size, dtype=np.int64)
+        """Per member, the epochs in a row (up to the last) whose loss was within 1e-3 of ln 2."""
 
     def warmup_factor(self, epoch: int) -> float:
         """The learning rate's multiplier at run-wide epoch ``epoch``: ``min(1, epoch / warmup_epochs)``."""
@@ -212,16 +224,19 @@ class RewardTrainer:
             group["lr"] = rate
         return rate
 
-    def warm_start_step(self, obs: torch.Tensor, act: torch.Tensor, target: torch.Tensor) -> float:
-        """One Adam step of ``1/2 (r_hat(s, a) - target)^2`` for every member; returns the mean loss.
+    def warm_start_step(
+        self, obs: torch.Tensor, act: torch.Tensor, target: torch.Tensor, scale: float = 0.5
+    ) -> float:
+        """One Adam step of the members' summed ``scale * mean (r_hat(s, a) - target)^2``; the mean loss.
 
         Args:
             obs: float ``(B, obs_dim)``.
             act: float ``(B, act_dim)``.
-            target: float ``(B,)``: the normalised intrinsic reward.
+            target: float ``(B,)``: the regression target (:mod:`rime_agent.warm_start`).
+            scale: 1 for the official loss (``F.mse_loss`` summed over members), 0.5 for the paper's.
         """
         self.model.train()
-        per_member = 0.5 * (self.model(obs, act) - target).pow(2).mean(dim=1)
+        per_member = scale * (self.model(obs, act) - target).pow(2).mean(dim=1)
         self.optimizer.zero_grad()
         per_member.sum().backward()
         self.optimizer.step()
@@ -239,7 +254,7 @@ class RewardTrainer:
         budget = math.ceil(self.budget_epochs * n / self.batch_size) if self.budget_epochs > 0 else None
         epochs = self.max_epochs if budget is None else budget  # a pass has at least one minibatch
         trajectory: list[EpochStats] = []
-        trained = 0  # minibatches this session
+        trained = resets = 0  # minibatches and member resets this session
         for epoch in range(epochs):
             tau = rho = uncertainty = beta = math.nan
             used, flipped, targets = torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool), labels
@@ -257,8 +272,12 @@ class RewardTrainer:
             )
             rate = self._set_learning_rate()
             batches = None if budget is None else budget - trained
-            accuracy, loss, kept, done = self._epoch(data, used.nonzero().squeeze(1), targets, drop, batches)
+            accuracy, loss, kept, done, member_losses = self._epoch(
+                data, used.nonzero().squeeze(1), targets, drop, batches
+            )
             trained += done
+            if self.reset_dead:
+                resets += self._reset(self.dead_members(data, member_losses))
             trajectory.append(
                 EpochStats(self.epochs, tau, rho, uncertainty, beta, rate, int((used & ~flipped).sum()),
                            int(flipped.sum()), accuracy, loss, done)
@@ -271,7 +290,35 @@ class RewardTrainer:
             if budget is not None and trained >= budget:
                 break
         self.sessions += 1
-        return dataclasses.replace(stats, trajectory=tuple(trajectory))
+        return dataclasses.replace(stats, trajectory=tuple(trajectory), member_resets=resets)
+
+    def dead_members(self, data: PreferenceDataset, member_losses: np.ndarray) -> np.ndarray:
+        """Which members are dead after an epoch whose per-member mean losses were ``member_losses``.
+
+        Dead: tanh's slope is under 0.01 on more than ``dead_saturated_share`` of the labelled steps, or
+        this epoch and the one before had the member's loss within 1e-3 of ln 2 (every logit 0: the
+        member predicts nothing, and its gradient cannot bring it back).
+
+        Returns:
+            bool ``(E,)``.
+        """
+        near = np.abs(member_losses - math.log(2.0)) < LN2_TOLERANCE
+        self.ln2_epochs = np.where(near, self.ln2_epochs + 1, 0)
+        obs0, act0, obs1, act1 = data.pairs
+        obs = np.concatenate([obs0.reshape(-1, obs0.shape[-1]), obs1.reshape(-1, obs1.shape[-1])])
+        act = np.concatenate([act0.reshape(-1, act0.shape[-1]), act1.reshape(-1, act1.shape[-1])])
+        saturated = self.model.saturated_shares(obs, act)
+        return (saturated > self.dead_saturated_share) | (self.ln2_epochs >= 2)
+
+    def _reset(self, dead: np.ndarray) -> int:
+        """Re-initialise the ``dead`` members' weights (from the trainer's generator) and Adam state."""
+        for member in np.flatnonzero(dead):
+            module = self.model.members[int(member)]
+            reinit_(module, self.generator)
+            for parameter in module.parameters():
+                self.optimizer.state.pop(parameter, None)
+            self.ln2_epochs[member] = 0
+        return int(dead.sum())
 
     def _epoch(
         self,
@@ -284,16 +331,18 @@ class RewardTrainer:
         """One pass of every member over its own permutation of ``index`` (cut after ``max_batches``).
 
         Returns:
-            Accuracy, mean loss, the kept mask and the number of minibatches trained.
+            Accuracy, mean loss, the kept mask, the number of minibatches trained and each member's mean
+            loss ``(E,)``.
         """
         self.model.train()
         kept = np.zeros(len(data), dtype=bool)
         m, members = len(index), self.model.ensemble_size
         if m == 0:
-            return math.nan, math.nan, kept, 0
+            return math.nan, math.nan, kept, 0, np.full(members, math.nan)
         order = torch.stack([index[torch.randperm(m, generator=self.generator)] for _ in range(members)])
         correct = counted = 0
         total_loss, batches = 0.0, 0
+        summed = torch.zeros(members)
         obs0, act0, obs1, act1 = data.pairs
         device = self.model.device
         starts = range(0, m, self.batch_size)
@@ -345,8 +394,9 @@ class RewardTrainer:
                 correct, counted = correct + c, counted + k
             self.optimizer.step()
             total_loss, batches = total_loss + float(member_loss.mean()), batches + 1
+            summed += member_loss.cpu()
         accuracy = correct / counted if counted else math.nan  # only ties: no evidence to stop on
-        return accuracy, total_loss / batches, kept, batches
+        return accuracy, total_loss / batches, kept, batches, (summed / batches).numpy()
 
     def state_dict(self) -> dict[str, Any]:
         """Model, optimiser (with its warmed-up learning rate), discriminator, counts and generator state."""
@@ -357,6 +407,7 @@ class RewardTrainer:
             "epochs": self.epochs,
             "sessions": self.sessions,
             "generator": self.generator.get_state(),
+            "ln2_epochs": torch.from_numpy(self.ln2_epochs.copy()),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -367,6 +418,8 @@ class RewardTrainer:
         self.epochs = int(state["epochs"])
         self.sessions = int(state["sessions"])
         self.generator.set_state(state["generator"])
+        if "ln2_epochs" in state:  # checkpoints from before the guard have none
+            self.ln2_epochs = np.asarray(state["ln2_epochs"], dtype=np.int64).copy()
 
 
 def build_reward_learner(
@@ -391,6 +444,7 @@ def build_reward_learner(
         r.stop_accuracy, loss=r.loss, tce_order=r.tce_order, smoothing=r.smoothing, adt=d.adt,
         adt_drop_rate=d.adt_drop_rate, adt_drop_max=d.adt_drop_max, surf=surf,
         warmup_epochs=r.warmup_epochs or 0, budget_epochs=budget or 0,
-        first_session_flips=d.first_session_flips,
+        first_session_flips=d.first_session_flips, reset_dead_members=r.reset_dead_members,
+        dead_saturated_share=r.dead_saturated_share,
     )  # fmt: skip
     return model, trainer

@@ -38,8 +38,8 @@ SESSION_COLUMNS = (
     "session", "step", "asked", "skipped", "labels", "sampling", "epochs", "loss", "train_accuracy",
     "tau_lower", "tau_lower_first", "rho", "uncertainty", "s_kl", "kl_var", "beta", "learning_rate",
     "adt_drop", "trusted_frac", "flipped_frac", "rational_agreement", "label_noise", "trust_precision",
-    "trust_recall", "flip_accuracy", "surf_confident", "surf_unlabelled", "rune_beta", "reward_seconds",
-    "relabel_seconds",
+    "trust_recall", "flip_accuracy", "surf_confident", "surf_unlabelled", "rune_beta", "member_resets",
+    "reward_seconds", "relabel_seconds",
 )  # fmt: skip
 EPOCH_COLUMNS = (
     "session", "step", "epoch", "tau_lower", "rho", "uncertainty", "beta", "learning_rate", "trusted",

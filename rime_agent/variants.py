@@ -9,8 +9,8 @@ env in :mod:`rime_agent.presets`.
 
 Example:
     >>> from rime_agent.variants import ALGORITHMS, PRESETS
-    >>> sorted(ALGORITHMS["pebble"].overrides.items())[:2]
-    [('denoise.lower_bound', False), ('denoise.upper_bound', False)]
+    >>> sorted(ALGORITHMS["pebble"].overrides.items())[:3]
+    [('denoise.lower_bound', False), ('denoise.upper_bound', False), ('reward.min_epochs', 1)]
     >>> PRESETS["cpu"]["run.total_steps"]
     120000
 """
@@ -42,7 +42,13 @@ def _switches(ws: bool, lower: bool, upper: bool) -> dict[str, Any]:
     return {"warm_start.enabled": ws, "denoise.lower_bound": lower, "denoise.upper_bound": upper}
 
 
-_PEBBLE = _switches(False, False, False)
+_OFF = _switches(False, False, False)
+_PEBBLE = {**_OFF, "reward.stop_accuracy": 0.97, "reward.min_epochs": 1, "reward.warmup_epochs": 0}
+"""train_PEBBLE.py's reward training: up to ``reward_update`` epochs (``reward.max_epochs``: 50 DMControl,
+10 Meta-World), stopping at the first whose mean accuracy exceeds 0.97, at the full learning rate. Its
+k-NN reward (the raw distance, ``clip((d - mean) / (3 std))``) and critic reset are the defaults without
+warm start. Every PEBBLE-based baseline (ADT, MAE, t-CE, LS, SURF, RUNE, MRN) inherits it, as their
+official trainers copy it."""
 _RIME = _switches(True, True, True)
 _SURF, _RUNE, _MRN = {"surf.enabled": True}, {"rune.enabled": True}, {"mrn.enabled": True}
 
@@ -53,7 +59,12 @@ _TABLE: tuple[Algorithm, ...] = (
         _RIME,
     ),
     Algorithm(
-        "pebble", "PEBBLE: RIME with all three switches off (critic reset after pre-training)", _PEBBLE
+        "pebble", "PEBBLE as train_PEBBLE.py runs it (0.97 stop, no lr warm-up, critic reset)", _PEBBLE
+    ),
+    Algorithm(
+        "rime-components-off",
+        "ablation: RIME with all three switches off (RIME's reward schedule; critic reset)",
+        _OFF,
     ),
     Algorithm(
         "rime-ws-only", "ablation: warm start only (component table row WS)", _switches(True, False, False)

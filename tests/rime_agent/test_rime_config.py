@@ -64,7 +64,7 @@ def test_reward_training_follows_the_official_scripts(preset):
         surf = resolve(RIMEConfig.preset(preset, "surf"), env.task, env.protocol, env.feedback_left)
         official = 1000 if env.task.source == "dm_control" else 20
         assert surf.surf.budget_epochs == (official if preset == "paper" else 50)  # cpu: a measured cut
-        assert surf.reward.warmup_epochs == warmup  # every variant that trains a reward model warms up
+        assert surf.reward.warmup_epochs == 0  # train_SURF.py, as train_PEBBLE.py, has no warm-up
 
 
 def test_the_paper_semantics_and_explicit_values_resolve_as_given():
@@ -113,7 +113,7 @@ def test_cheetah_gets_the_pebble_tables_learning_rate_and_only_rime_the_short_pr
     assert env.protocol.unsupervised_steps == 9000
 
 
-def test_pebble_is_rime_with_the_three_switches_off():
+def test_pebble_has_the_three_switches_off():
     rime, pebble = RIMEConfig.preset("cpu"), RIMEConfig.preset("cpu", algo="pebble")
     assert (rime.warm_start.enabled, rime.denoise.lower_bound, rime.denoise.upper_bound) == (True, True, True)
     assert (pebble.warm_start.enabled, pebble.denoise.lower_bound, pebble.denoise.upper_bound) == (False,) * 3

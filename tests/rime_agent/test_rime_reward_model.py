@@ -275,11 +275,12 @@ def test_build_reward_learner_hands_the_config_to_the_trainer_and_discriminator(
     from rime_agent.reward_training import build_reward_learner
 
     env = gym.make("PbRL/Walker-walk-mistake0.3-v0").unwrapped
-    for algo, budget in (("rime", 0), ("surf", 50)):  # the cpu preset cuts SURF's official 1000
+    # the cpu preset cuts SURF's official 1000; SURF trains as PEBBLE does, with no warm-up
+    for algo, budget, warmup, least in (("rime", 0, 50, 17), ("surf", 50, 0, 1)):
         config = RIMEConfig.preset("cpu", algo).override({"denoise.first_session_flips": False})
         config = resolve(config, env.task, env.protocol, env.feedback_left)
         _, t = build_reward_learner(config, 3, 1, torch.Generator().manual_seed(0))
-        assert (t.warmup_epochs, t.budget_epochs, t.min_epochs, t.max_epochs) == (50, budget, 17, 50)
+        assert (t.warmup_epochs, t.budget_epochs, t.min_epochs, t.max_epochs) == (warmup, budget, least, 50)
         assert t.first_session_flips is False
         d = t.discriminator
         assert (d.semantics, d.rho_ema, d.uncertainty_cap) == ("official", 0.9, 3.0)

@@ -47,11 +47,12 @@ def test_warm_start_trains_the_reward_model_during_pretraining_and_pebble_resets
     ]
     assert all(same)  # no warm start
 
-    # PEBBLE's critic optimiser was rebuilt at step 300 (one update since); RIME's kept its 200 steps
+    # PEBBLE's critic optimiser was rebuilt at step 300, which then took the official 100 updates after
+    # pre-training; RIME's kept its 199 steps of pre-training and took the same 100
     def adam_steps(agent: RIME) -> int:
         return int(next(iter(agent.model.critic.optimizer.state.values()))["step"])
 
-    assert adam_steps(pebble) == 1 and adam_steps(rime) == 200
+    assert adam_steps(pebble) == 100 and adam_steps(rime) == 299
 
 
 def test_queried_segments_are_the_agents_own_transitions(tmp_path):
