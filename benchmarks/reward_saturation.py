@@ -99,7 +99,7 @@ def replay(cell: Path, steps: int, overrides: dict[str, Any]) -> dict[str, Any]:
 def replay_fresh(env_id: str, algo: str, seed: int, steps: int, overrides: dict[str, Any]) -> dict[str, Any]:
     """The first ``steps`` of the ``cpu`` cell ``pbrl-bench`` would run today (same env, teacher seed,
     protocol and resolved config, built by the runner's own code), measured; with the pass criteria."""
-    cell = Cell(env_id, algo, seed)
+    cell = Cell(algo=algo, env_id=env_id, seed=seed)
     plan = RunPlan(preset="cpu", overrides={algo: overrides} if overrides else {})
     with tempfile.TemporaryDirectory(prefix="reward_saturation_") as cell_dir:
         protocol = cell_protocol(env_id, plan)
