@@ -46,19 +46,22 @@ the paper's tasks at rime_agent's ``cpu`` length, 120k steps (pre-training 1,000
   whole budget every 10,000 steps.
 - Button-press at mistake 0.3 (20,000 labels, 100 every 5,000, 200 sessions): ``110000 // 5000 - 1 = 21``
   sessions fit at the paper's interval: 2,100 labels, 100 every 5,000 steps from step 10,000 to 110,000,
-  the paper's label density for as long as the run lasts (Sweep-into the same; Hammer at mistake 0.2,
-  200 a session: 4,200 labels; at 0.3, 400 a session: 8,400). At mistake 0.1 (sessions of 50): 1,050.
+  the paper's label density for as long as the run lasts. Every Meta-World row gets 21 sessions of its
+  size: Sweep-into as Button-press, 2,100 labels at mistake 0.2 and 0.3, 1,050 at 0.1 (sessions of 50);
+  Hammer 2,100 at 0.1, 4,200 at 0.2 (200 a session), 8,400 at 0.3 (400 a session).
 
-So the rule is the same for both: the paper's schedule of a task, as far as a shorter run can hold it at
-its own pace, but never fewer than 10 sessions while 10 fit. Why the floor: Walker's paper budget spans
-its whole 1M-step run, so the paper's density at 120k would be 4 sessions, 400 labels; a cpu run keeps
-its 10 sessions (every budget of 10 sessions or fewer is kept whole, as before). Why not 10 sessions for
-Meta-World too (this rule's earlier form): its paper budget is 5,000 steps a session, and 10 sessions,
-1,000 labels, were 5% of it at 12% of the steps. The cost: a session trains the reward model on every
-label held, so a run's reward training grows with the square of its session count
-(``benchmarks/results/session_cost.json``); 21 sessions of 100 cost about 4.2 times 10 of them
-(``benchmarks/results/session_cost_metaworld_density.json``). The rule is :func:`_scaled_pretraining`
-and :func:`_scaled_sessions`.
+So one rule explains both: a task's protocol schedule, at its own pace, for as long as a shorter run can hold
+it, but never fewer than 10 sessions while 10 fit. Why the floor: Walker's budget spans its whole 1M-step
+protocol, so its density at 120k would be 4 sessions, 400 labels; a cpu run keeps its 10 sessions (every
+budget of 10 sessions or fewer is kept whole wherever rule 4 lets it). Why not 10 sessions for Meta-World too
+(the rule's earlier form, which cut its 200 sessions to 10, every 10,000 steps at 120k): that kept 1,000 of
+its 20,000 labels, 5% of the paper's budget at 12% of its steps, where the paper's own trade-off table has
+RIME at mistake 0.3 fall from 80 with 20,000 labels to 38.8 +- 33.8 with 10,000. The cost: a session trains
+the reward model on every label held, so a run's reward training grows with the square of its session count
+(``benchmarks/results/session_cost.json``): Button-press's 21 sessions of 100 cost 3.9-4.1 times 10 of them,
+measured in one learner's sessions (``benchmarks/results/session_cost_metaworld_density.json``: 8.5-12.3
+minutes of reward training a cell at 7-10 epochs a session, against 2.1-3.1, one torch thread; by labels held
+alone, 4.2). The rule is :func:`_scaled_pretraining` and :func:`_scaled_sessions`.
 """
 
 from __future__ import annotations

@@ -8,11 +8,13 @@ The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-
   10,000 would end past 1M, so they come every 4900): 1M steps, for a GPU machine (``run.device=auto``).
 - ``cpu``: SAC ``[256, 256]``, batch 256, 120k steps, the env's protocol scaled to that length by
   :meth:`pbrl_envs.Protocol.scaled` (``feedback.spread_budget``; on Walker-walk-mistake0.3: 1000 labels,
-  100 a session, every 10k steps); about 45 minutes on one core. A run shorter than its protocol asks at
-  most 10 sessions of the protocol's size (``pbrl_envs.protocol.MAX_SCALED_SESSIONS``), which cuts only
-  Meta-World's 200: Button-press-mistake0.3 gets Walker's 1000 labels, 100 every 10k steps, and
-  Hammer-mistake0.2 2000, 200 every 10k. Reward training grows with the square of the session count;
-  200 sessions would cost a cpu run hours (``benchmarks/session_cost.py``). An explicit
+  100 a session, every 10k steps); about 45 minutes on one core. A run shorter than its protocol keeps the
+  protocol's label density (sessions of its size at its interval) as long as the run allows, but at least
+  10 sessions (``pbrl_envs.protocol.MIN_SCALED_SESSIONS``), which cuts only Meta-World's 200:
+  Button-press-mistake0.3 gets 2100 labels, 100 every 5k steps from step 10k (21 sessions), and
+  Hammer-mistake0.2 4200, 200 every 5k. Reward training grows with the square of the session count: those
+  21 sessions cost about 4 times 10 (``benchmarks/results/session_cost_metaworld_density.json``), and 200
+  would cost a cpu run hours (``benchmarks/session_cost.py``). An explicit
   ``feedback.total`` is not cut: it is refused if its sessions do not fit the run (:func:`run_schedule`).
   The networks are measured against the true reward: SAC at them learns Button-press (100% by 60-80k
   steps) but not Hammer (0-10% after 250k, 3 seeds), so cpu-preset Hammer runs are a floor. The paper's
