@@ -14,9 +14,11 @@
    the official and the paper's semantics and without first-session flips, ADT, MAE, t-CE and LS.
 4. Reported per task, eps and method, over ``--seeds``: agreement with the rational labels on held-out
    pairs (ties left out), the same on the held-out pairs with a clear return gap (at least ``--clear-gap``
-   standard deviations of the held-out segment returns apart), the Spearman correlation of predicted and
-   true held-out segment returns, and, for the sample-selection methods (RIME, ADT), the precision and
-   recall of their corruption detection in the last session (flagged = not trained on with its label).
+   standard deviations of the held-out segment returns apart; both are the definitions of the benchmark
+   runner's held-out measurement, :mod:`pbrl_envs.benchmark.heldout`), the Spearman correlation of
+   predicted and true held-out segment returns, and, for the sample-selection methods (RIME, ADT), the
+   precision and recall of their corruption detection in the last session (flagged = not trained on with
+   its label).
 
     python benchmarks/reward_robustness.py --out benchmarks/results/reward_robustness_official  # the grid
     python benchmarks/reward_robustness.py --tasks Walker-walk --seeds 0 --eps 0 0.3 --out /tmp/rr  # quick
@@ -42,8 +44,10 @@ import torch
 
 import pbrl_envs
 from pbrl_envs.atomic import atomic_path
+from pbrl_envs.benchmark import heldout
 from pbrl_envs.benchmark.cell import provenance
 from pbrl_envs.benchmark.figures import save_with_legend_below
+from pbrl_envs.teachers import rational_label
 from rime_agent import RIMEConfig
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
@@ -199,9 +203,13 @@ def reward_config(
 
 
 def agreement(predicted: np.ndarray, true: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    """Share of the pairs ``(a[i], b[i])`` with different true returns that ``predicted`` orders right."""
-    decided = true[a] != true[b]
-    return float(((predicted[a] > predicted[b]) == (true[a] > true[b]))[decided].mean())
+    """Share of the pairs ``(a[i], b[i])`` with different true returns that ``predicted`` orders right.
+
+    The benchmark runner's held-out agreement (:func:`pbrl_envs.benchmark.heldout.agreement`, on the
+    teacher's rational labels); NaN where every pair is a tie.
+    """
+    share = heldout.agreement(predicted[a], predicted[b], rational_label(true[a], true[b]))
+    return float("nan") if share is None else share
 
 
 def train_and_score(
@@ -240,7 +248,7 @@ def train_and_score(
     predicted = predicted.reshape(len(held), -1).sum(axis=1)
     true = pool.rewards[held].sum(axis=1)
     a, b = rng.choice(len(held), size=(2, held_out_pairs))
-    clear = np.abs(true[a] - true[b]) >= clear_gap * true.std()
+    clear = heldout.clear_gap(true[a], true[b], true.std(), clear_gap)
     result = {"agreement": agreement(predicted, true, a, b),
               "agreement_clear": agreement(predicted, true, a[clear], b[clear]),
               "clear_frac": float(clear.mean()), "spearman": spearman(predicted, true),

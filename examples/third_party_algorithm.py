@@ -7,7 +7,8 @@ off-policy learner: SAC (stable-baselines3) on a learned reward. At each session
 label so far (0.5 labels as soft targets, skipped ones dropped) and relabels SAC's replay buffer; SAC
 sees the network's reward through ``pbrl_envs.wrappers.LearnedReward``. No pre-training, no ensemble, no
 query selection, no denoising: it is a baseline, and an example of how little the benchmark asks of an
-algorithm (a factory ``(env, seed, config)``, ``learn`` and ``predict``).
+algorithm (a factory ``(env, seed, config)``, ``learn`` and ``predict``; the optional ``reward`` lets the
+runner score its learned reward on held-out pairs).
 
 Run it next to RIME through the benchmark runner:
 
@@ -90,10 +91,10 @@ class PrefSAC:
             if getattr(self, name) < 1:
                 raise ValueError(f"PrefSAC's {name} must be a positive int, got {getattr(self, name)}")
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        self.reward = RewardNet(obs_dim, act_dim, width, self.generator)
-        self.optimizer = torch.optim.Adam(self.reward.parameters(), lr=3e-4)
+        self.net = RewardNet(obs_dim, act_dim, width, self.generator)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=3e-4)
         self.model = SAC(
-            "MlpPolicy", LearnedReward(env, self.reward.rewards), learning_rate=3e-4,
+            "MlpPolicy", LearnedReward(env, self.net.rewards), learning_rate=3e-4,
             buffer_size=config.total_steps, batch_size=batch, learning_starts=self.protocol.seed_steps,
             policy_kwargs={"net_arch": list(net_arch)}, seed=seed, device=config.device,
         )  # fmt: skip
@@ -113,6 +114,13 @@ class PrefSAC:
     def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """The policy's action."""
         return self.model.predict(obs, deterministic=deterministic)[0]
+
+    def reward(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """The learned reward ``(N,)`` of ``(N, obs_dim)`` observations and env actions ``(N, act_dim)``.
+
+        Optional: the benchmark runner scores it against the rational teacher on held-out pairs.
+        """
+        return self.net.rewards(obs, act)
 
     def feedback_session(self) -> None:
         """Query a batch of uniform pairs of recent segments, refit the reward network, relabel the buffer.
@@ -145,8 +153,8 @@ class PrefSAC:
         for _ in range(self.epochs):
             order = torch.randperm(len(target), generator=self.generator)
             for batch in order.split(128):
-                returns0 = self.reward(obs0[batch], act0[batch]).sum(dim=(1, 2))
-                returns1 = self.reward(obs1[batch], act1[batch]).sum(dim=(1, 2))
+                returns0 = self.net(obs0[batch], act0[batch]).sum(dim=(1, 2))
+                returns1 = self.net(obs1[batch], act1[batch]).sum(dim=(1, 2))
                 loss = nn.functional.binary_cross_entropy_with_logits(returns1 - returns0, target[batch])
                 self.optimizer.zero_grad()
                 loss.backward()
@@ -159,7 +167,7 @@ class PrefSAC:
         actions = self.model.policy.unscale_action(buffer.actions[:n, 0])
         for start in range(0, n, 8192):
             stop = min(start + 8192, n)
-            buffer.rewards[start:stop, 0] = self.reward.rewards(obs[start:stop], actions[start:stop])
+            buffer.rewards[start:stop, 0] = self.net.rewards(obs[start:stop], actions[start:stop])
 
 
 def _stacked(sessions: list[tuple[np.ndarray, np.ndarray]], keep: np.ndarray) -> tuple[torch.Tensor, ...]:

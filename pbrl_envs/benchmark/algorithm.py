@@ -48,6 +48,20 @@ Two optional methods add to the result record:
   timing table shows each part's share of the cell). Everything else is kept in the record but not
   reported. RIME reports every column and its time split.
 
+Two optional methods let the runner measure the algorithm's learned reward on held-out pairs
+(:mod:`pbrl_envs.benchmark.heldout`: at each feedback session and at the end, on segment pairs of the
+training env's history that it never queried, against the rational labels; recorded as ``heldout``):
+
+- ``reward(obs, act)``: the learned reward of a batch of transitions, float ``(N,)`` for observations
+  ``(N, obs_dim)`` and the env's actions ``(N, act_dim)`` (as ``PbRLEnv.segments`` returns them, the
+  signature :class:`pbrl_envs.wrappers.LearnedReward` takes). Without it the record's ``heldout`` is
+  ``None`` and the report shows "–";
+- ``reward_saturation(obs, act)``: the share in [0, 1] of the reward's outputs on those transitions that
+  are saturated (RIME: members' tanh outputs with slope under 0.01), or NaN.
+
+Both must be methods of the agent's class (:func:`optional_method`) and, like ``predict``, must not change
+training state: they are called from inside ``env.step()``.
+
 Example (a complete, if useless, algorithm; a real one asks ``env.unwrapped.query`` for labels):
     >>> import gymnasium as gym, pbrl_envs
     >>> from pbrl_envs import AlgorithmConfig
@@ -169,3 +183,23 @@ def optional_report(agent: Any, method: str) -> Mapping[str, Any] | None:
     """``agent.method()`` if the agent defines it (``config_dict`` or ``diagnostics``), else ``None``."""
     fn = getattr(agent, method, None)
     return fn() if callable(fn) else None
+
+
+def optional_method(agent: Any, name: str) -> Callable[..., Any] | None:
+    """``agent.name`` if the agent's class defines it as a method (``reward``, ``reward_saturation``).
+
+    An attribute of the instance is not taken for it: an agent that keeps its reward network as
+    ``self.reward`` has no ``reward`` method (calling the network on numpy arrays would fail).
+
+    Example:
+        >>> class Agent:
+        ...     def __init__(self):
+        ...         self.reward_saturation = lambda obs, act: 0.0  # an attribute, not a method
+        ...     def reward(self, obs, act):
+        ...         return obs.sum(axis=1)
+        >>> optional_method(Agent(), "reward") is not None, optional_method(Agent(), "reward_saturation")
+        (True, None)
+    """
+    if not callable(getattr(type(agent), name, None)):
+        return None
+    return getattr(agent, name)

@@ -39,6 +39,7 @@ import numpy as np
 
 from pbrl_envs.atomic import atomic_path
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, resumable, reveals_reward
+from pbrl_envs.benchmark.heldout import HELDOUT_PAIRS, HeldOutMeter
 from pbrl_envs.benchmark.registry import load_algorithm
 from pbrl_envs.benchmark.schedule import EvaluationSchedule, utc_now
 from pbrl_envs.env import PbRLEnv, env_protocol
@@ -99,6 +100,8 @@ class RunPlan:
         env_kwargs: Extra ``gym.make`` keyword arguments of every env (e.g. ``segment_length``).
         threads: Torch threads per cell.
         device: Torch device per cell.
+        heldout_pairs: Held-out pairs per measurement of a PbRL algorithm's learned reward
+            (:mod:`pbrl_envs.benchmark.heldout`); 0: no measurement.
     """
 
     preset: str = "cpu"
@@ -109,10 +112,14 @@ class RunPlan:
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     threads: int | None = 1
     device: str = "cpu"
+    heldout_pairs: int = HELDOUT_PAIRS
 
     def __post_init__(self) -> None:
         if self.preset not in PRESET_SCHEDULES:
             raise ValueError(f"unknown preset {self.preset!r}; allowed: {', '.join(PRESET_SCHEDULES)}")
+        pairs = self.heldout_pairs
+        if isinstance(pairs, bool) or not isinstance(pairs, int) or pairs < 0:
+            raise ValueError(f"heldout_pairs must be an int >= 0 (0: no held-out measurement), got {pairs!r}")
         for name in ("steps", "eval_every", "eval_episodes", "threads"):
             value = getattr(self, name)
             if value is not None and (
@@ -173,7 +180,9 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
     protocol's ``total_feedback``, and with ``teacher_seed`` (:func:`teacher_seed`) unless the plan's
     ``env_kwargs`` set one. The evaluation runs at step 0, every ``eval_every`` training steps and at the
     end (if the last step is not already a multiple), each time ``eval_episodes`` deterministic episodes
-    on a separate env made with ``feedback_budget=0``.
+    on a separate env made with ``feedback_budget=0``. A PbRL algorithm with a learned ``reward`` is
+    measured on ``heldout_pairs`` held-out pairs at each feedback session and at the end (the record's
+    ``heldout``: :mod:`pbrl_envs.benchmark.heldout`; ``None`` for an algorithm without one).
 
     The algorithm's ``work_dir`` is ``cell_dir/work``. A resumable algorithm
     (:func:`~pbrl_envs.benchmark.algorithm.resumable`) checkpoints there every ``eval_every`` steps, and a
@@ -204,6 +213,9 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
     agent.learn(steps)
     if env.curve[-1][0] != env.steps:
         env.evaluate_now()
+    if env.heldout is not None:
+        env.heldout.at_end(env.steps)
+    measured = 0.0 if env.heldout is None else env.heldout.seconds
     record = {
         "cell": dataclasses.asdict(cell),
         "status": "finished",
@@ -227,7 +239,8 @@ def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None =
         "resolved_config": optional_report(agent, "config_dict"),
         "protocol": dataclasses.asdict(protocol),
         "diagnostics": optional_report(agent, "diagnostics"),
-        "seconds": {"total": env.elapsed(), "eval": env.eval_seconds},
+        "heldout": None if env.heldout is None else env.heldout.records(),
+        "seconds": {"total": env.elapsed(), "eval": env.eval_seconds, "heldout": measured},
         "resumed": env.resumes,
         "resume_refused": refused,
         "started": env.started,
@@ -259,7 +272,10 @@ class _CellRun:
         train_env = gym.make(cell.env_id, **train_kwargs)
         eval_env = gym.make(cell.env_id, **{**plan.env_kwargs, "feedback_budget": 0})
         evaluator = Evaluator(eval_env, protocol.metric, eval_seed(cell.seed))
-        env = EvaluationSchedule(train_env, evaluator, protocol.eval_every, protocol.eval_episodes)
+        heldout = None if true_reward or not plan.heldout_pairs else HeldOutMeter(
+            train_env.unwrapped, cell.seed, plan.heldout_pairs, protocol.session_steps
+        )  # fmt: skip
+        env = EvaluationSchedule(train_env, evaluator, protocol.eval_every, protocol.eval_episodes, heldout)
         config = AlgorithmConfig(
             total_steps=protocol.total_steps, preset=plan.preset,
             overrides=dict(plan.overrides.get(cell.algo, {})), work_dir=str(cell_dir / "work"),
@@ -268,6 +284,8 @@ class _CellRun:
         )  # fmt: skip
         agent = factory(env, cell.seed, config)
         env.attach(lambda obs: agent.predict(obs, deterministic=True))
+        if heldout is not None:
+            heldout.attach(agent)
         return cls(agent, env, config)
 
     def resume(self) -> str | None:

@@ -10,9 +10,9 @@ r"""``pbrl-bench``: run a sweep, see its state, write its report, list the algor
     pbrl-bench list                                   # each algorithm, with its one-line description
 
 A sweep file holds the same keys as the ``run`` options (``algos``, ``envs``, ``seeds``, ``preset``,
-``steps``, ``eval_every``, ``eval_episodes``, ``out``, ``backend``, ``workers``, ``threads``, ``device``,
-``ray_address``, ``cpus_per_cell``, ``gpus_per_cell``), plus the tables ``[env_kwargs]`` and
-``[overrides.ALGO]``; options given on the command line win over the file.
+``steps``, ``eval_every``, ``eval_episodes``, ``heldout_pairs``, ``out``, ``backend``, ``workers``,
+``threads``, ``device``, ``ray_address``, ``cpus_per_cell``, ``gpus_per_cell``), plus the tables
+``[env_kwargs]`` and ``[overrides.ALGO]``; options given on the command line win over the file.
 """
 
 from __future__ import annotations
@@ -27,14 +27,16 @@ from typing import Any
 
 from pbrl_envs import __version__
 from pbrl_envs.benchmark.cell import PRESET_SCHEDULES, Cell, RunPlan
+from pbrl_envs.benchmark.heldout import HELDOUT_PAIRS
 from pbrl_envs.benchmark.overhead import OVERHEAD_TARGET
 from pbrl_envs.benchmark.records import read_record
 from pbrl_envs.benchmark.settings import check_settings
 from pbrl_envs.benchmark.sweep import BACKENDS, Sweep, cell_state, parse_seeds, read_records, recorded_cells
 
 _RUN_KEYS = {
-    "algos", "envs", "seeds", "preset", "steps", "eval_every", "eval_episodes", "out", "backend", "workers",
-    "threads", "device", "ray_address", "cpus_per_cell", "gpus_per_cell", "env_kwargs", "overrides",
+    "algos", "envs", "seeds", "preset", "steps", "eval_every", "eval_episodes", "heldout_pairs", "out",
+    "backend", "workers", "threads", "device", "ray_address", "cpus_per_cell", "gpus_per_cell", "env_kwargs",
+    "overrides",
 }  # fmt: skip
 
 
@@ -62,6 +64,10 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--steps", type=int, help="env steps per run (default: the preset's)")
     run.add_argument("--eval-every", type=int, help="training steps between evaluations")
     run.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
+    run.add_argument(
+        "--heldout-pairs", type=int,
+        help=f"held-out pairs per measurement of a learned reward (default {HELDOUT_PAIRS}; 0: none)",
+    )  # fmt: skip
     run.add_argument("--out", type=Path, help="the sweep's folder")
     run.add_argument("--backend", choices=BACKENDS, help="local (default) or ray")
     run.add_argument("--workers", type=int, help="parallel cells of the local backend")
@@ -172,6 +178,7 @@ def _run(args: argparse.Namespace) -> int:
         preset=s.get("preset", "cpu"), steps=s.get("steps"), eval_every=s.get("eval_every"),
         eval_episodes=s.get("eval_episodes"), overrides=s["overrides"], env_kwargs=s.get("env_kwargs", {}),
         threads=s.get("threads", 1), device=s.get("device", "cpu"),
+        heldout_pairs=s.get("heldout_pairs", HELDOUT_PAIRS),
     )  # fmt: skip
     sweep = Sweep(s["algos"], s["envs"], parse_seeds(s["seeds"]), plan)
     summary = sweep.run(

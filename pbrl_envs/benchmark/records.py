@@ -64,6 +64,46 @@ NESTED: dict[str, dict[str, str]] = {
 """Fields inside the nested objects."""
 
 
+HELDOUT_ROW: dict[str, str] = {
+    "session": "an int",
+    "step": "an int",
+    "end": "true or false",
+    "pairs": "an int",
+    "agreement": _NUMBER_OR_NULL,
+    "clear_pairs": "an int",
+    "agreement_clear": _NUMBER_OR_NULL,
+    "saturated": _NUMBER_OR_NULL,
+}
+"""The fields of each row of a record's ``heldout`` (:class:`pbrl_envs.benchmark.heldout.HeldOutRow`)."""
+
+
+def heldout_problem(rows: Any) -> str | None:
+    """What is wrong with a record's ``heldout`` rows (``None``: a list of good rows, or no rows at all).
+
+    ``None`` (an algorithm without a learned reward, or a record from before the runner measured it) is
+    good; so is a list of objects with :data:`HELDOUT_ROW`'s fields.
+
+    Example:
+        >>> heldout_problem(None), heldout_problem([])
+        (None, None)
+        >>> heldout_problem([{"session": 1, "step": 266, "end": False, "pairs": "1000"}])
+        "row 0: 'pairs' is '1000', not an int"
+    """
+    if rows is None:
+        return None
+    if not isinstance(rows, list):
+        return f"{rows!r} is not a list of rows or null"
+    for i, row in enumerate(rows):
+        if not isinstance(row, Mapping):
+            return f"row {i} is {row!r}, not an object"
+        for name, kind in HELDOUT_ROW.items():
+            if name not in row:
+                return f"row {i} has no {name!r}"
+            if not _is(kind)(row[name]):
+                return f"row {i}: {name!r} is {row[name]!r}, not {kind}"
+    return None
+
+
 def record_problem(record: Any, cell: Mapping[str, Any] | None = None) -> str | None:
     """What is wrong with ``record`` as a finished cell's record (of ``cell``, if given), or ``None``."""
     if not isinstance(record, Mapping):
@@ -88,6 +128,9 @@ def record_problem(record: Any, cell: Mapping[str, Any] | None = None) -> str | 
             return f"'curve' holds {point!r}, not {{'step': int, 'value': number or null}}"
         if not _is(_NUMBER_OR_NULL)(point.get("value")):
             return f"'curve' holds {point!r}, not {{'step': int, 'value': number or null}}"
+    problem = heldout_problem(record.get("heldout"))
+    if problem is not None:
+        return f"'heldout': {problem}"
     if cell is not None:
         mine = {k: record["cell"][k] for k in ("algo", "env_id", "seed")}
         theirs = {k: cell[k] for k in ("algo", "env_id", "seed")}

@@ -13,6 +13,10 @@ What it holds:
   definitions, :mod:`pbrl_envs.benchmark.stats`), over the envs both ran, each env with all its runs
   whatever the other envs' seed counts, and per env;
 - the denoising diagnostics of the algorithms that report them (mean over sessions and seeds);
+- reward quality on held-out pairs: each PbRL algorithm's learned reward against the rational labels on
+  pairs of its training history it never queried (all pairs and those with a clear return gap, mean over
+  sessions and seeds and at the last measurement, the saturated share), next to its trained-on
+  ``rational_agreement`` (:mod:`pbrl_envs.benchmark.heldout_table`);
 - the last session's lower threshold ``tau_lower`` of every cell that reports one, next to the paper's
   convergence value (0.972 on Walker);
 - the flips of the first feedback session, where the reward model is still the warm-started one, against
@@ -44,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from pbrl_envs.benchmark.heldout_table import heldout_table
 from pbrl_envs.benchmark.markdown import section
 from pbrl_envs.benchmark.overhead import overhead_table, read_overhead
 from pbrl_envs.benchmark.paper import (
@@ -150,6 +155,7 @@ def write_report(
     lines += _iqm_tables(groups, envs, algos, seed, repetitions)
     lines += _improvement_table(groups, envs, algos, seed, repetitions, unequal)
     lines += diagnostics_table(groups, envs, algos)
+    lines += heldout_table(groups, envs, algos)
     lines += threshold_table(groups, envs, algos)
     lines += first_session_flips_table(groups, envs, algos)
     lines += timing_table(groups, envs, algos)

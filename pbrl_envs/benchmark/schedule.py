@@ -15,9 +15,13 @@ Example:
     >>> env.steps, [step for step, _ in env.curve]
     (100, [50, 100])
 
-Its state (the curve so far, the step count, the evaluation env's run, the run's seconds so far) is saved
-with the algorithm's checkpoints (:func:`pbrl_envs.save_env_state` finds it in the wrapper chain), so a
-killed cell continues where its algorithm's last checkpoint stopped.
+Given a :class:`~pbrl_envs.benchmark.heldout.HeldOutMeter`, it also measures the algorithm's learned
+reward on held-out pairs after the first step of each feedback session
+(:mod:`pbrl_envs.benchmark.heldout`).
+
+Its state (the curve so far, the step count, the evaluation env's run, the run's seconds so far, the
+held-out measurements so far) is saved with the algorithm's checkpoints (:func:`pbrl_envs.save_env_state`
+finds it in the wrapper chain), so a killed cell continues where its algorithm's last checkpoint stopped.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 from pbrl_envs.atomic import atomic_path
+from pbrl_envs.benchmark.heldout import HeldOutMeter, checked_state
 from pbrl_envs.evaluation import Evaluator
 
 STATE_FILE, EVAL_ENV_FILE = "evaluation.json", "evaluation_env.npz"
@@ -53,11 +58,19 @@ class EvaluationSchedule(gym.Wrapper):
         evaluator: Runs the deterministic episodes on a separate env instance.
         every: Training steps between evaluations (0: never on schedule).
         episodes: Episodes per evaluation.
+        heldout: Measures the learned reward on held-out pairs after each step (``None``: never).
     """
 
-    def __init__(self, env: gym.Env, evaluator: Evaluator, every: int, episodes: int) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        evaluator: Evaluator,
+        every: int,
+        episodes: int,
+        heldout: HeldOutMeter | None = None,
+    ) -> None:
         super().__init__(env)
-        self.evaluator, self.every, self.episodes = evaluator, every, episodes
+        self.evaluator, self.every, self.episodes, self.heldout = evaluator, every, episodes, heldout
         self.policy: Policy | None = None
         self.steps = 0
         self.curve: list[tuple[int, float]] = []
@@ -79,10 +92,12 @@ class EvaluationSchedule(gym.Wrapper):
         self.policy = policy
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        """The env's step; then an evaluation if one is due."""
+        """The env's step; then a held-out measurement and an evaluation, where due."""
         result = self.env.step(action)
         if self.policy is not None:
             self.steps += 1
+            if self.heldout is not None:
+                self.heldout.after_step(self.steps)
             if self.every and self.steps % self.every == 0:
                 self.evaluate_now()
         return result
@@ -105,6 +120,7 @@ class EvaluationSchedule(gym.Wrapper):
             "steps": self.steps, "curve": [[s, v] for s, v in self.curve], "eval_seconds": self.eval_seconds,
             "seconds": self.elapsed(), "resumes": self.resumes, "evaluator_started": self.evaluator.started,
             "started": self.started,
+            **({} if self.heldout is None else {"heldout": self.heldout.state_dict()}),
         }  # fmt: skip
         with atomic_path(Path(folder) / STATE_FILE) as temporary:
             temporary.write_text(json.dumps(state) + "\n")
@@ -112,12 +128,17 @@ class EvaluationSchedule(gym.Wrapper):
     def load_wrapper_state(self, folder: Path) -> None:
         """Restore :meth:`save_wrapper_state`'s files: all checked first, then applied.
 
+        A checkpoint written before the runner measured held-out pairs has no ``heldout`` state: the
+        measurements go on from the restored env's labels, those before it are not in the record.
+
         Raises:
             ValueError: A file is missing or refused, or a field is missing or of the wrong type; the
                 message names the file (and the field).
         """
         path, env_path = Path(folder) / STATE_FILE, Path(folder) / EVAL_ENV_FILE
         state = _read_state(path)
+        if self.heldout is not None and "heldout" in state:
+            checked_state(state["heldout"], str(path))
         if not env_path.is_file():
             raise ValueError(f"{env_path} is missing: the checkpoint has no evaluation env")
         self.evaluator.env.unwrapped.load_state(str(env_path))  # checks every field before it applies any
@@ -127,6 +148,10 @@ class EvaluationSchedule(gym.Wrapper):
         self.seconds_before, self.started = state["seconds"], state["started"]
         self._clock = time.perf_counter()
         self.resumes = [*state["resumes"], {"step": self.steps, "at": utc_now()}]
+        if self.heldout is not None:
+            saved = state.get("heldout") or {"rows": [], "session": None, "seconds": 0.0,
+                                             "seen": self.env.unwrapped.feedback_used}  # fmt: skip
+            self.heldout.load_state_dict(saved, str(path))
 
 
 _FIELDS: dict[str, tuple[type, ...]] = {

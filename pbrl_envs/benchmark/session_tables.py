@@ -154,8 +154,9 @@ def timing_table(groups: Mapping, envs: Sequence[str], algos: Sequence[str]) -> 
         "Wall-clock minutes per cell (mean over seeds) and the share of them each part took (mean over "
         "seeds): the parts the algorithm reports in `diagnostics()[\"seconds\"]` (each second in one "
         "part; parts no cell spent time in are left out), `other` what they leave out (the loop, "
-        "logging), and `runner eval`, the runner's evaluation episodes, which run inside the training "
-        "env's steps (rime_agent counts them in its `env_steps`). \"–\": the algorithm reports no parts "
+        "logging), and `runner eval`, the runner's evaluation episodes and held-out reward measurements, "
+        "which run inside the training env's steps (rime_agent counts them in its `env_steps`). \"–\": "
+        "the algorithm reports no parts "
         "(or its cells are from a commit before they were recorded). Minutes depend on the machine that "
         "ran a cell, which may differ between sessions: compare the shares, or cells run side by side.",
         ["env", "algo", "cells", "minutes", *columns], rows,
@@ -172,7 +173,7 @@ def _share(record: Mapping[str, Any], name: str) -> float | None:
     """The share of the record's wall-clock that ``name`` took (``other``: what no part accounts for)."""
     total = record["seconds"]["total"]
     if name == "runner eval":
-        return record["seconds"].get("eval", 0.0) / total
+        return (record["seconds"].get("eval", 0.0) + record["seconds"].get("heldout", 0.0)) / total
     parts = _reported_seconds(record)
     if not parts:
         return None

@@ -103,6 +103,7 @@ def _checks() -> dict[str, Callable[[Any], str | None]]:
         "steps": int_at_least(1),
         "eval_every": int_at_least(0),
         "eval_episodes": int_at_least(1),
+        "heldout_pairs": int_at_least(0),
         "out": _text,
         "backend": _choice(*BACKENDS),
         "workers": int_at_least(1),

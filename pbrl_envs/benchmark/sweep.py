@@ -39,6 +39,10 @@ from pbrl_envs.extras import require
 
 BACKENDS = ("local", "ray")
 
+LATER_PLAN_FIELDS: Mapping[str, Any] = {"heldout_pairs": RunPlan.heldout_pairs}
+"""Plan fields added after sweep folders were made, at their defaults: a folder whose ``sweep.json`` lacks
+one continues under a plan that has its default (its earlier cells' records show what they measured)."""
+
 
 def parse_seeds(text: str | int | Sequence[int]) -> list[int]:
     """Seeds from ``"0-4"``, ``"0,2,7"``, ``"1-3,9"``, an int or a list of ints.
@@ -197,6 +201,7 @@ class Sweep:
         plan = self.plan.to_dict()
         if path.exists():
             old = json.loads(path.read_text())
+            old["plan"] = {**LATER_PLAN_FIELDS, **old["plan"]}
             if old["plan"] != plan:
                 changed = sorted(k for k in plan if old["plan"].get(k) != plan[k])
                 raise ValueError(

@@ -12,6 +12,8 @@ Example:
 from __future__ import annotations
 
 from pbrl_envs.teachers.config import PAPER_TEACHER_GRID, TeacherConfig
-from pbrl_envs.teachers.scripted import Labels, ScriptedTeacher, make_teacher
+from pbrl_envs.teachers.scripted import Labels, ScriptedTeacher, make_teacher, rational_label
 
-__all__ = ["PAPER_TEACHER_GRID", "Labels", "ScriptedTeacher", "TeacherConfig", "make_teacher"]
+__all__ = [
+    "PAPER_TEACHER_GRID", "Labels", "ScriptedTeacher", "TeacherConfig", "make_teacher", "rational_label",
+]  # fmt: skip

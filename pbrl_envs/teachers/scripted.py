@@ -26,7 +26,7 @@ import numpy as np
 from pbrl_envs.teachers.config import TeacherConfig
 from pbrl_envs.teachers.noise import PairNoise, SeedLike, Stream
 
-__all__ = ["Labels", "ScriptedTeacher", "make_teacher"]
+__all__ = ["Labels", "ScriptedTeacher", "make_teacher", "rational_label"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,8 +72,17 @@ class Labels:
         return int(self.labels.shape[0])
 
 
-def _compare(ret0: np.ndarray, ret1: np.ndarray) -> np.ndarray:
-    """Rational label: 1.0 where ``ret1 > ret0``, 0.0 where smaller, 0.5 on an exact tie."""
+def rational_label(ret0: np.ndarray, ret1: np.ndarray) -> np.ndarray:
+    """The rational (oracle) label of pairs of segment returns, the rule every scripted teacher starts from.
+
+    float64, the shape of ``ret0`` and ``ret1``: 1.0 where ``ret1 > ret0`` (the second segment preferred),
+    0.0 where smaller, 0.5 on an exact tie. :attr:`Labels.rational` is this on the undiscounted returns;
+    the benchmark runner's held-out pairs are labelled with it too.
+
+    Example:
+        >>> rational_label(np.array([1.0, 2.0, 3.0]), np.array([2.0, 1.0, 3.0])).tolist()
+        [1.0, 0.0, 0.5]
+    """
     return np.where(ret1 > ret0, 1.0, np.where(ret1 < ret0, 0.0, 0.5))
 
 
@@ -223,7 +232,7 @@ class ScriptedTeacher:
         with np.errstate(over="ignore"):  # overflow is reported below as a ValueError
             ret_lo, ret_hi = _canonical(r0.sum(axis=1), r1.sum(axis=1), swap)
         _check_returns(ret_lo, ret_hi)
-        rational = _compare(ret_lo, ret_hi)
+        rational = rational_label(ret_lo, ret_hi)
 
         # 1. skip and 2. equal masks, on undiscounted returns.
         skipped = np.zeros(n, dtype=bool)
@@ -244,7 +253,7 @@ class ScriptedTeacher:
 
         # 4. label: rational on the (discounted) returns, or a Bradley-Terry sample.
         if cfg.beta is None:
-            label = _compare(disc_lo, disc_hi)
+            label = rational_label(disc_lo, disc_hi)
         else:
             with np.errstate(over="ignore"):
                 p_hi = _sigmoid(cfg.beta * (disc_hi - disc_lo))

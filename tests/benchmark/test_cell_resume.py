@@ -73,12 +73,15 @@ def test_a_killed_cell_continues_from_its_checkpoint_and_records_what_an_uninter
     assert checkpoint == {"step": 400, "sessions": 2, "feedback_used": 200}
     saved = json.loads((cell_dir / "work" / "checkpoint" / STATE_FILE).read_text())
     assert [point[0] for point in saved["curve"]] == [0, 200, 400]
+    assert [row["step"] for row in saved["heldout"]["rows"]] == [266, 366]  # the sessions before it
 
     resumed = run_cell(Cell(algo, FAST_ENV, 0), PLAN, cell_dir)
     assert [r["step"] for r in resumed["resumed"]] == [400] and resumed["resume_refused"] is None
     assert resumed["started"] == saved["started"]  # the first attempt's start
     assert resumed["seconds"]["total"] > saved["seconds"]
     assert computed(resumed) == computed(whole)  # curve, labels, diagnostics of every session, configs
+    held_out = [(row["session"], row["end"]) for row in resumed["heldout"]]  # in the comparison above too
+    assert held_out == [(1, False), (2, False), (3, False), (4, False), (5, False), (5, True)]
     assert [p["step"] for p in resumed["curve"]] == [0, 200, 400, 600, 800]
     sessions = [s["session"] for s in resumed["diagnostics"]["sessions"]]
     assert sessions == [1, 2, 3, 4, 5]  # sessions 3 and 4 of the killed attempt were logged once

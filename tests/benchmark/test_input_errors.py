@@ -160,6 +160,8 @@ BAD_FIELDS = [
     ("seeds", "true", "a range such as '0-4'"),
     ("seeds", "-1", "a range such as '0-4'"),
     ("seeds", '"a-b"', "a range such as '0-4'"),
+    ("heldout_pairs", "-1", "an int >= 0"),
+    ("heldout_pairs", "true", "an int >= 0"),
     ("env_kwargs", '"x"', "a table of keyword arguments"),
     ("env_kwargs", "[1]", "a table of keyword arguments"),
     ("overrides", "[1]", "a table of tables"),
@@ -195,6 +197,7 @@ def _toml(text: str):
         ("--workers", "0", "an int >= 1"),
         ("--steps", "0", "an int >= 1"),
         ("--device", "gpu", "a torch device"),
+        ("--heldout-pairs", "-1", "an int >= 0"),
     ],
 )
 def test_a_bad_option_value_is_refused_naming_the_option(tmp_path, capsys, option, value, allowed):

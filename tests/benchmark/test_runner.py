@@ -278,6 +278,13 @@ def test_local_sweep_runs_every_cell_and_records_diagnostics(local_sweep):
     sessions = rime["diagnostics"]["sessions"]
     assert len(sessions) == 5 and all(0 <= s["trusted_frac"] <= 1 for s in sessions)
     assert prefsac["diagnostics"] is None and records["sac"]["labels"]["charged"] == 0
+    # The runner measures both learned rewards on held-out pairs at the same points; sac learns none.
+    for record in (rime, prefsac):
+        assert [(r["session"], r["step"]) for r in record["heldout"]] == [
+            (1, 266), (2, 366), (3, 466), (4, 566), (5, 666), (5, 800)
+        ]  # fmt: skip
+    assert {r["saturated"] is None for r in prefsac["heldout"]} == {True}  # PrefSAC reports no saturation
+    assert {r["saturated"] is None for r in rime["heldout"]} == {False} and records["sac"]["heldout"] is None
     assert [p["step"] for p in prefsac["curve"]] == [0, 400, 800]
     assert json.loads((out / "sweep.json").read_text())["plan"]["steps"] == 800
     assert not list(out.glob("cells/*/running.json"))
