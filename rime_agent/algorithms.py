@@ -86,6 +86,7 @@ def _runner_settings(config: AlgorithmConfig) -> dict[str, Any]:
 rime = _factory("rime")
 pebble = _factory("pebble")
 rime_components_off = _factory("rime-components-off")
+rime_paper_ws = _factory("rime-paper-ws")
 rime_ws_only = _factory("rime-ws-only")
 rime_no_ws = _factory("rime-no-ws")
 rime_no_lower = _factory("rime-no-lower")

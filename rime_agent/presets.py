@@ -136,7 +136,7 @@ def run_schedule(config: RIMEConfig, protocol: Protocol, env_budget: int) -> Pro
         "seed_steps": pretrain.seed_steps, "unsupervised_steps": pretrain.unsupervised_steps,
     }  # fmt: skip
     schedule = replace(protocol, **{k: v for k, v in explicit.items() if v is not None})
-    # An explicit feedback.total is kept (and checked against the env's budget), not cut to 10 sessions.
+    # An explicit feedback.total is kept (and checked against the env's budget), not cut by rule 2.
     scaled = schedule.scaled(config.run.total_steps or protocol.total_steps, feedback.total is None)
     if feedback.total is not None and scaled.total_feedback < feedback.total:
         raise ValueError(

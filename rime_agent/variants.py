@@ -67,6 +67,11 @@ _TABLE: tuple[Algorithm, ...] = (
         _OFF,
     ),
     Algorithm(
+        "rime-paper-ws",
+        "RIME with the paper's warm start (Algorithm 1: one step on SAC's batch and reward, log distance)",
+        {**_RIME, "warm_start.target": "paper"},
+    ),
+    Algorithm(
         "rime-ws-only", "ablation: warm start only (component table row WS)", _switches(True, False, False)
     ),
     Algorithm("rime-no-ws", "ablation: no warm start (tau_lower + tau_upper)", _switches(False, True, True)),

@@ -121,6 +121,9 @@ def test_every_rime_variant_warm_starts_as_the_official_code_unless_told_the_pap
     assert official.pretrain.log_distance is False  # the official k-NN reward: the raw distance
     paper = resolved("rime", **{"warm_start.target": "paper"})
     assert (paper.warm_start.updates, paper.pretrain.log_distance) == (1, True)
+    named = resolved("rime-paper-ws")
+    assert named.warm_start == paper.warm_start and named.pretrain == paper.pretrain
+    assert named.denoise == paper.denoise and named.reward == paper.reward
     explicit = resolved("rime", **{"pretrain.log_distance": True, "warm_start.batch_size": 512})
     assert (explicit.pretrain.log_distance, explicit.warm_start.batch_size) == (True, 512)
     for algo in ("rime-ws-only", "rime-no-lower", "rime-no-upper", "surf+rime", "rune+rime", "mrn+rime"):
