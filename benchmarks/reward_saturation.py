@@ -27,7 +27,6 @@ config fields for a counterfactual replay (e.g. ``warm_start.delta=0.05``).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import sys
@@ -40,6 +39,7 @@ import torch
 
 from pbrl_envs.benchmark.cell import Cell, RunPlan, _CellRun, cell_protocol, provenance, write_json
 from pbrl_envs.benchmark.registry import load_algorithm
+from pbrl_envs.benchmark.runs_table import epoch_losses, epochs_at_ln2
 from rime_agent import RIME, RIMEConfig
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.reward_model import RewardEnsemble
@@ -72,12 +72,6 @@ def member_stats(model: RewardEnsemble, data: PreferenceDataset) -> list[dict[st
     return rows
 
 
-def logged_losses(cell: Path) -> dict[int, float]:
-    """The cell's own epoch losses by run-wide epoch (``work/epochs.csv``)."""
-    with open(cell / "work" / "epochs.csv", newline="") as f:
-        return {int(row["epoch"]): float(row["loss"]) for row in csv.DictReader(f)}
-
-
 def replay(cell: Path, steps: int, overrides: dict[str, Any]) -> dict[str, Any]:
     """Train the cell's agent to ``steps`` with the instruments on; returns what they recorded."""
     meta = json.loads((cell / "work" / "config.json").read_text())
@@ -86,7 +80,7 @@ def replay(cell: Path, steps: int, overrides: dict[str, Any]) -> dict[str, Any]:
     )
     with tempfile.TemporaryDirectory(prefix="reward_saturation_") as run_dir:
         timeline, targets = _instrumented_run(meta, config, steps, Path(run_dir))
-    logged = logged_losses(cell)
+    logged = epoch_losses(cell)
     matched = [abs(r["loss"] - logged[r["epoch"]]) <= 1e-4 * max(1.0, abs(logged[r["epoch"]]))
                for r in timeline if r["when"] == "epoch" and r["epoch"] in logged]  # fmt: skip
     return {
@@ -123,7 +117,7 @@ def criteria(timeline: list[dict[str, Any]]) -> dict[str, Any]:
     labels = {row["session"]: row["labels"] for row in timeline if row["when"] == "before"}
     flips = first[1]["flipped"] / labels[1] if 1 in first else math.nan
     loss2 = first[2]["loss"] if 2 in first else math.nan
-    at_ln2 = sum(abs(row["loss"] - math.log(2)) < 1e-3 for row in epochs)
+    at_ln2 = epochs_at_ln2(row["loss"] for row in epochs)
     saturated = max((m["saturated"] for row in timeline for m in row["members"]), default=math.nan)
     return {
         "session1_first_epoch_flipped": flips, "session2_first_epoch_loss": loss2, "epochs_at_ln2": at_ln2,
@@ -214,13 +208,13 @@ def final_stats(cell: Path) -> dict[str, Any]:
     data.load_state_dict(prefs)
     model = RewardEnsemble(obs_dim, act_dim, reward.ensemble_size, reward.hidden_dim, reward.hidden_layers)
     model.load_state_dict(torch.load(work / "checkpoint" / "state.pt", weights_only=True)["trainer"]["model"])
-    losses = list(logged_losses(cell).values())
+    losses = list(epoch_losses(cell).values())
     record = json.loads((cell / "record.json").read_text())
     return {
         "sweep": cell.parent.parent.name, "cell": cell.name, "algo": meta["config"]["algo"],
         "env_id": meta["env_id"], "seed": meta["seed"],
         "final": record["final"], "epochs": len(losses),
-        "epochs_at_ln2": sum(abs(x - math.log(2)) < 1e-3 for x in losses),
+        "epochs_at_ln2": epochs_at_ln2(losses),
         "members": member_stats(model, data),
     }  # fmt: skip
 

@@ -56,6 +56,7 @@ from pbrl_envs.benchmark.paper import (
     paper_average,
     paper_result,
 )
+from pbrl_envs.benchmark.runs_table import runs_table
 from pbrl_envs.benchmark.session_tables import (
     diagnostics_table,
     first_session_flips_table,
@@ -151,6 +152,7 @@ def write_report(
     unequal = unequal_budgets(groups, envs, algos)
     lines += _checks(groups, envs, algos, unequal)
     lines += _labels_table(groups, envs, algos)
+    lines += runs_table(groups, envs, algos, [folder for folder, _, _ in sources])
     lines += _final_table(groups, envs, algos, unequal)
     lines += _iqm_tables(groups, envs, algos, seed, repetitions)
     lines += _improvement_table(groups, envs, algos, seed, repetitions, unequal)
