@@ -270,7 +270,7 @@ def test_the_generator_runs_a_snapshot_policy(tmp_path):
         ({"task": "Walker-run-fast"}, "task 'Walker-run-fast' is not a task"),
         ({"num_pairs": 0}, "num_pairs must be a positive int, got 0"),
         ({"teacher": "mistake2"}, "mistake"),
-        ({"policy": "weights.pt"}, "policy 'weights.pt': give 'random' or the path"),
+        ({"policy": "weights.pt"}, "policy 'weights.pt': give 'random', 'linear' or the path"),
         ({"num_pairs": 10_000, "episodes": 1}, "num_pairs=10000, but the episodes hold 26 segments"),
     ],
 )

@@ -140,14 +140,19 @@ def record_problem(record: Any, cell: Mapping[str, Any] | None = None) -> str | 
 
 
 def read_record(
-    path: Path, cell: Mapping[str, Any] | None = None
-) -> tuple[dict[str, Any] | None, str | None]:
-    """``(record, None)`` for a good record file, ``(None, what is wrong)`` otherwise."""
+    path: Path, cell: Mapping[str, Any] | None = None,
+    check: Callable[[Any, Mapping[str, Any] | None], str | None] | None = None,
+) -> tuple[dict[str, Any] | None, str | None]:  # fmt: skip
+    """``(record, None)`` for a good record file, ``(None, what is wrong)`` otherwise.
+
+    ``check`` says what is wrong with a parsed record (default :func:`record_problem`; the reward-learning
+    track passes its own, :func:`pbrl_envs.reward_track.records.record_problem`).
+    """
     try:
         record = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError) as error:
         return None, f"cannot be read ({error})"
     except json.JSONDecodeError as error:
         return None, "empty" if not path.read_bytes().strip() else f"not JSON ({error})"
-    problem = record_problem(record, cell)
+    problem = (check or record_problem)(record, cell)
     return (None, problem) if problem is not None else (record, None)

@@ -28,6 +28,7 @@ import sys
 from importlib.metadata import entry_points
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 from pbrl_envs.benchmark.algorithm import AlgorithmFactory
 
@@ -36,7 +37,12 @@ ENTRY_POINT_GROUP = "pbrl_envs.algorithms"
 
 def available_algorithms() -> dict[str, str]:
     """Every registered short name and the ``module:attr`` it points at, sorted by name."""
-    found = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    return registered(ENTRY_POINT_GROUP)
+
+
+def registered(group: str) -> dict[str, str]:
+    """Every short name of the entry-point ``group`` and the ``module:attr`` it points at, sorted by name."""
+    found = {ep.name: ep.value for ep in entry_points(group=group)}
     return dict(sorted(found.items()))
 
 
@@ -62,11 +68,23 @@ def load_algorithm(name: str, root: str | Path | None = None) -> AlgorithmFactor
     Raises:
         ValueError: If ``name`` is neither, listing the registered names.
     """
-    registered = available_algorithms()
-    target = registered.get(name, name)
+    return load_entry(name, ENTRY_POINT_GROUP, "algorithm", root)
+
+
+def load_entry(name: str, group: str, kind: str, root: str | Path | None = None) -> Any:
+    """The callable named ``name`` in the entry-point ``group``, an importable ``module:attr`` or a file.
+
+    :func:`load_algorithm` is this for the algorithms; the reward-learning track finds its learners with
+    it (:mod:`pbrl_envs.reward_track.learner`). ``kind`` names what is looked up in the errors.
+
+    Raises:
+        ValueError: If ``name`` is none of the three, cannot be imported or is not callable (one line).
+    """
+    names = registered(group)
+    target = names.get(name, name)
     if ":" not in target:
-        allowed = ", ".join(registered)
-        raise ValueError(f"unknown algorithm {name!r}; registered: {allowed} (or give module:attr)")
+        allowed = ", ".join(names)
+        raise ValueError(f"unknown {kind} {name!r}; registered: {allowed} (or give module:attr)")
     module_name, _, attr = target.rpartition(":")
     try:
         if module_name.endswith(".py"):
@@ -75,15 +93,15 @@ def load_algorithm(name: str, root: str | Path | None = None) -> AlgorithmFactor
             module = importlib.import_module(module_name)
     except (Exception, SystemExit) as error:  # noqa: BLE001  (a user's module may raise anything on import)
         raise ValueError(
-            f"algorithm {name!r}: cannot import module {module_name!r}: {_import_failure(error)}"
+            f"{kind} {name!r}: cannot import module {module_name!r}: {_import_failure(error)}"
         ) from None
     factory = module
     for part in attr.split("."):
         factory = getattr(factory, part, None)
         if factory is None:
-            raise ValueError(f"algorithm {name!r}: module {module_name!r} has no attribute {attr!r}")
+            raise ValueError(f"{kind} {name!r}: module {module_name!r} has no attribute {attr!r}")
     if not callable(factory):
-        raise ValueError(f"algorithm {name!r}: {target} is not callable")
+        raise ValueError(f"{kind} {name!r}: {target} is not callable")
     return factory
 
 

@@ -27,7 +27,7 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -326,9 +326,16 @@ def _running(out: Path, cells: Iterable[Cell], since: float) -> int:
     return count
 
 
+Worker = Callable[[Any, Any, str, str], Mapping[str, Any]]
+"""What a backend runs per cell: ``worker(cell, plan, cell_dir, root)`` returns the record or the failure
+(and writes it); :func:`~pbrl_envs.benchmark.cell.run_cell_safely` for this track, the reward-learning
+track's own (:mod:`pbrl_envs.reward_track.cells`). A cell needs ``key`` (its folder), a plan ``threads``."""
+
+
 def _run_local(
-    todo: list[Cell], plan: RunPlan, out: Path, root: str, display: Progress, workers: int | None
-) -> Iterable[tuple[Cell, Mapping[str, Any]]]:
+    todo: list[Cell], plan: RunPlan, out: Path, root: str, display: Progress, workers: int | None,
+    worker: Worker = run_cell_safely,
+) -> Iterable[tuple[Cell, Mapping[str, Any]]]:  # fmt: skip
     threads = plan.threads or 1
     workers = workers or max(1, (os.cpu_count() or 1) // threads)
     if workers < 1:
@@ -338,7 +345,7 @@ def _run_local(
     fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}  # a new process per cell
     with ProcessPoolExecutor(min(workers, len(todo)), mp_context=context, **fresh) as pool:
         futures: dict[Future, Cell] = {
-            pool.submit(run_cell_safely, cell, plan, str(_cell_dir(out, cell)), root): cell for cell in todo
+            pool.submit(worker, cell, plan, str(_cell_dir(out, cell)), root): cell for cell in todo
         }
         pending = set(futures)
         while pending:
@@ -363,6 +370,7 @@ def _run_ray(
     address: str | None,
     cpus: float,
     gpus: float,
+    worker: Worker = run_cell_safely,
 ) -> Iterable[tuple[Cell, Mapping[str, Any]]]:
     try:
         import ray
@@ -371,7 +379,7 @@ def _run_ray(
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(run_cell_safely)
+    remote = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(worker)
     since = time.time()
     refs = {remote.remote(cell, plan, str(_cell_dir(out, cell)), root): cell for cell in todo}
     try:

@@ -50,8 +50,9 @@ class OfflineSpec:
     Attributes:
         task: A task name from :func:`pbrl_envs.tasks` (e.g. ``"Walker-walk"``).
         teacher: Any teacher spec (``"mistake0.3"``, ``"mistake0.1_skip0.1"``, ``"stochastic1"``...).
-        policy: ``"random"``, or the path of a SAC actor snapshot (``.npz``, as
-            ``benchmarks/reward_robustness.py`` caches them under ``cache/snapshots/``).
+        policy: ``"random"``, ``"linear"`` (:mod:`pbrl_envs.datasets.policies`), or the path of a SAC actor
+            snapshot (``.npz``, as ``benchmarks/reward_robustness.py`` caches them under
+            ``cache/snapshots/``).
         num_pairs: Pairs of segments labelled.
         episodes: Episodes rolled out (each of the task's episode length, or ``episode_length``).
         seed: Everything (the simulator, the policy's and the noise's draws, the pairs) comes from it.

@@ -1,9 +1,11 @@
-"""Where the offline generator's actions come from: a uniform random policy, or a SAC actor snapshot.
+"""Where the offline generator's actions come from: uniform random, a fixed linear map, or a SAC snapshot.
 
 A snapshot is an ``.npz`` of an SB3 SAC actor's ``state_dict`` (``latent_pi.{i}.weight/bias``, ``mu.*``,
 ``log_std.*``), as ``benchmarks/reward_robustness.py`` caches them. It is evaluated in NumPy (ReLU MLP,
 then ``tanh`` of ``mu`` scaled to the action bounds: SB3's deterministic action), so generating a dataset
-needs neither torch nor SB3.
+needs neither torch nor SB3. ``linear`` is a cheap deterministic policy of another quality than random
+(no training): ``tanh(W obs / sqrt(obs_dim))`` scaled to the action bounds, with ``W`` drawn once from the
+policy's generator (standard normal, ``(act_dim, obs_dim)``).
 
 Example:
     >>> import numpy as np, gymnasium as gym
@@ -79,33 +81,53 @@ class SnapshotActor:
 def make_policy(
     source: str, space: gym.spaces.Box, obs_dim: int, rng: np.random.Generator, action_noise: float = 0.0
 ) -> Policy:
-    """The policy ``source`` names: ``"random"``, or the path of a SAC actor snapshot (``.npz``).
+    """The policy ``source`` names: ``"random"``, ``"linear"`` or the path of a SAC actor snapshot (``.npz``).
 
     Args:
-        source: ``"random"`` or a snapshot path.
+        source: ``"random"``, ``"linear"`` or a snapshot path.
         space: The env's action space.
         obs_dim: The env's observation size.
-        rng: Draws the random actions and the action noise.
-        action_noise: Standard deviation of Gaussian noise added to a snapshot's actions (then clipped to
-            the bounds); varied data from one snapshot, as ``benchmarks/reward_robustness.py`` rolls out.
+        rng: Draws the random actions, the linear policy's weights and the action noise.
+        action_noise: Standard deviation of Gaussian noise added to a snapshot's or the linear policy's
+            actions (then clipped to the bounds); varied data from one snapshot, as
+            ``benchmarks/reward_robustness.py`` rolls out.
 
     Raises:
-        ValueError: ``source`` is neither; the noise is negative.
+        ValueError: ``source`` is none of them; the noise is negative.
     """
     if not action_noise >= 0:
         raise ValueError(f"action_noise must be >= 0, got {action_noise!r}")
     low, high = space.low, space.high
     if source == "random":
         return Policy("random", lambda _: rng.uniform(low, high).astype(np.float32))
-    path = Path(source)
-    if path.suffix != ".npz" or not path.is_file():
-        raise ValueError(f"policy {source!r}: give 'random' or the path of a SAC actor snapshot (.npz file)")
-    actor = SnapshotActor(path, space, obs_dim)
+    if source == "linear":
+        actor, name = _linear(space, obs_dim, rng), "linear"
+    else:
+        path = Path(source)
+        if path.suffix != ".npz" or not path.is_file():
+            raise ValueError(
+                f"policy {source!r}: give 'random', 'linear' or the path of a SAC actor snapshot (.npz file)"
+            )
+        actor, name = SnapshotActor(path, space, obs_dim), path.stem
     if action_noise == 0:
-        return Policy(path.stem, actor)
+        return Policy(name, actor)
 
     def noisy(observation: np.ndarray) -> np.ndarray:
         action = actor(observation) + action_noise * rng.standard_normal(low.shape)
         return np.clip(action, low, high).astype(np.float32)
 
-    return Policy(f"{path.stem}+noise{action_noise:g}", noisy)
+    return Policy(f"{name}+noise{action_noise:g}", noisy)
+
+
+def _linear(
+    space: gym.spaces.Box, obs_dim: int, rng: np.random.Generator
+) -> Callable[[np.ndarray], np.ndarray]:
+    """``tanh(W obs / sqrt(obs_dim))`` scaled to ``space``'s bounds, ``W`` standard normal from ``rng``."""
+    weights = rng.standard_normal((space.shape[0], obs_dim)) / np.sqrt(obs_dim)
+    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+
+    def act(observation: np.ndarray) -> np.ndarray:
+        squashed = np.tanh(weights @ np.asarray(observation, dtype=np.float64))
+        return (low + 0.5 * (squashed + 1.0) * (high - low)).astype(np.float32)
+
+    return act
