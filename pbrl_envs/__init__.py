@@ -27,6 +27,7 @@ from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import Segment
 from pbrl_envs.protocol import Protocol, protocol_for
 from pbrl_envs.registration import ENV_VERSION, env_id, register_envs
+from pbrl_envs.reward_track import RewardLearner, RewardLearnerConfig
 from pbrl_envs.suites import PAPER_TASKS, TASKS, TaskSpec
 from pbrl_envs.teachers import PAPER_TEACHER_GRID, Labels, ScriptedTeacher, TeacherConfig, make_teacher
 from pbrl_envs.vector import call_each, query_each
@@ -49,6 +50,8 @@ __all__ = [
     "PbRLAlgorithm",
     "PbRLEnv",
     "Protocol",
+    "RewardLearner",
+    "RewardLearnerConfig",
     "ScriptedTeacher",
     "Segment",
     "StatefulWrapper",

@@ -8,6 +8,7 @@ r"""``pbrl-bench``: run a sweep, see its state, write its report, list the algor
     pbrl-bench report results/DIR --with results/REUSED --with before=results/OLD
     pbrl-bench report results/DIR --overhead before=results/OLD.json --overhead results/NEW.json
     pbrl-bench list                                   # each algorithm, with its one-line description
+    pbrl-bench reward run|status|report|list ...      # the reward-learning track (pbrl_envs.reward_track)
 
 A sweep file holds the same keys as the ``run`` options (``algos``, ``envs``, ``seeds``, ``preset``,
 ``steps``, ``eval_every``, ``eval_episodes``, ``heldout_pairs``, ``out``, ``backend``, ``workers``,
@@ -99,18 +100,26 @@ def _parser() -> argparse.ArgumentParser:
         "repeatable",
     )  # fmt: skip
     commands.add_parser("list", help="the registered algorithms")
+    reward = commands.add_parser("reward", add_help=False, help="the reward-learning track: run, status, "
+                                 "report, list (pbrl-bench reward --help)")  # fmt: skip
+    reward.add_argument("arguments", nargs=argparse.REMAINDER)
     return parser
 
 
-def _load_sweep_file(path: Path) -> dict[str, Any]:
+def _load_toml(path: Path) -> dict[str, Any]:
+    """The TOML file at ``path`` as a dict; a one-line error if it does not parse."""
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib  # type: ignore[no-redef]
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as error:
         raise ValueError(f"{path} is not valid TOML: {error}") from None
+
+
+def _load_sweep_file(path: Path) -> dict[str, Any]:
+    data = _load_toml(path)
     unknown = sorted(set(data) - _RUN_KEYS)
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {unknown}; allowed: {', '.join(sorted(_RUN_KEYS))}")
@@ -224,6 +233,11 @@ def _list() -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``pbrl-bench`` console script."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["reward"]:  # its own parser, so that its options and --help are its own
+        from pbrl_envs.reward_track.cli import main as reward_main
+
+        return reward_main(argv[1:])
     args = _parser().parse_args(argv)
     try:
         if args.command == "run":

@@ -1,0 +1,80 @@
+"""What a cell measures of a learned reward: held-out agreement, Spearman, corruption detection.
+
+- **agreement** (:func:`pbrl_envs.benchmark.heldout.agreement`): the share of the held-out pairs with a
+  rational preference (ties left out) whose predicted returns order them the same way; a predicted tie
+  counts as preferring the second segment, as in the RL track and ``reward_robustness.py``;
+- **agreement_clear**: the same on the held-out pairs a clear return gap apart
+  (:func:`pbrl_envs.benchmark.heldout.clear_gap`);
+- **spearman**: Spearman's rank correlation of predicted and true returns of every held-out segment
+  (average ranks for ties; ``None`` where either is constant);
+- **detection** (learners with the ``trusted``/``flipped`` hooks): over the labels seen, flagged =
+  not trusted (or flipped, without ``trusted``); precision = corrupted among flagged, recall = flagged
+  among corrupted, and the flagged share (``None`` where there is nothing to divide by).
+
+Predicted segment returns are sums of ``reward`` over the segment's steps, one call for every step of
+every held-out segment (:func:`predicted_returns`).
+
+Example:
+    >>> spearman(np.array([1.0, 2.0, 3.0]), np.array([10.0, 30.0, 20.0]))
+    0.5
+    >>> detection(np.array([True, True, False, False]), np.array([True, False, True, False]))
+    {'detect_precision': 0.5, 'detect_recall': 0.5, 'flagged': 0.5}
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from pbrl_envs.benchmark.heldout import agreement
+from pbrl_envs.reward_track.learner import checked_rewards
+from pbrl_envs.reward_track.pools import Pool
+from pbrl_envs.reward_track.sessions import HeldOut
+
+
+def _ranks(values: np.ndarray) -> np.ndarray:
+    """Ranks from 0, ties given their average rank."""
+    order = np.argsort(values, kind="stable")
+    ranks = np.empty(len(values))
+    ranks[order] = np.arange(len(values))
+    _, inverse, counts = np.unique(values, return_inverse=True, return_counts=True)
+    return (np.bincount(inverse, weights=ranks) / counts)[inverse]
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float | None:
+    """Spearman's rank correlation of ``x`` and ``y`` (average ranks); ``None`` if either is constant."""
+    if len(x) < 2 or np.all(x == x[0]) or np.all(y == y[0]):
+        return None
+    return float(np.corrcoef(_ranks(x), _ranks(y))[0, 1])
+
+
+def predicted_returns(learner: Any, pool: Pool, segments: np.ndarray, name: str) -> np.ndarray:
+    """float64 ``(len(segments),)``: the learner's return of each pool segment (one ``reward`` call)."""
+    obs, act = pool.obs[segments], pool.act[segments]
+    flat = checked_rewards(learner, obs.reshape(-1, obs.shape[-1]), act.reshape(-1, act.shape[-1]), name)
+    return flat.reshape(len(segments), -1).sum(axis=1)
+
+
+def heldout_scores(learner: Any, pool: Pool, pairs: HeldOut, name: str) -> dict[str, Any]:
+    """Agreement (all and clear-gap pairs, with their counts) and Spearman on the held-out pool."""
+    segments = pool.heldout
+    predicted = np.zeros(len(pool.obs))
+    predicted[segments] = predicted_returns(learner, pool, segments, name)
+    p0, p1, clear = predicted[pairs.first], predicted[pairs.second], pairs.clear
+    return {
+        "agreement": agreement(p0, p1, pairs.rational), "heldout_pairs": int(len(pairs.first)),
+        "agreement_clear": agreement(p0[clear], p1[clear], pairs.rational[clear]),
+        "clear_pairs": int(clear.sum()), "spearman": spearman(predicted[segments], pool.returns[segments]),
+    }  # fmt: skip
+
+
+def detection(flagged: np.ndarray | None, corrupted: np.ndarray) -> dict[str, float | None]:
+    """Precision and recall of ``flagged`` against ``corrupted`` (bool ``(L,)``), and the flagged share."""
+    if flagged is None:
+        return {"detect_precision": None, "detect_recall": None, "flagged": None}
+    return {
+        "detect_precision": float(corrupted[flagged].mean()) if flagged.any() else None,
+        "detect_recall": float(flagged[corrupted].mean()) if corrupted.any() else None,
+        "flagged": float(flagged.mean()) if len(flagged) else None,
+    }
