@@ -96,11 +96,20 @@ def heldout_problem(rows: Any) -> str | None:
     for i, row in enumerate(rows):
         if not isinstance(row, Mapping):
             return f"row {i} is {row!r}, not an object"
-        for name, kind in HELDOUT_ROW.items():
-            if name not in row:
-                return f"row {i} has no {name!r}"
-            if not _is(kind)(row[name]):
-                return f"row {i}: {name!r} is {row[name]!r}, not {kind}"
+        if (problem := _schema_problem(row, HELDOUT_ROW, f"row {i} has ", f"row {i}: ")) is not None:
+            return problem
+    return None
+
+
+def _schema_problem(
+    mapping: Mapping[str, Any], schema: Mapping[str, str], missing: str = "", wrong: str = ""
+) -> str | None:
+    """The first field of ``schema`` that ``mapping`` lacks, or holds a value of another kind, in words."""
+    for name, kind in schema.items():
+        if name not in mapping:
+            return f"{missing}no {name!r}"
+        if not _is(kind)(mapping[name]):
+            return f"{wrong}{name!r} is {mapping[name]!r}, not {kind}"
     return None
 
 
@@ -108,11 +117,8 @@ def record_problem(record: Any, cell: Mapping[str, Any] | None = None) -> str | 
     """What is wrong with ``record`` as a finished cell's record (of ``cell``, if given), or ``None``."""
     if not isinstance(record, Mapping):
         return f"not a JSON object but a {type(record).__name__}"
-    for name, kind in FIELDS.items():
-        if name not in record:
-            return f"no {name!r}"
-        if not _is(kind)(record[name]):
-            return f"{name!r} is {record[name]!r}, not {kind}"
+    if (problem := _schema_problem(record, FIELDS)) is not None:
+        return problem
     for outer, inner in NESTED.items():
         for name, kind in inner.items():
             value = record[outer].get(name)
