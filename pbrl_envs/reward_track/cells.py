@@ -105,8 +105,10 @@ class RewardPlan:
         preset: The size preset handed to the learners (``RewardLearnerConfig.preset``).
         overrides: Per-learner settings, ``{learner: {key: value}}``.
         threads: Torch threads per cell.
-        cache: The pool cache's folder. Not part of what a sweep's plan must keep: the records hold the
-            pools' content hashes.
+        cache: The pool cache's folder.
+        snapshots: The folder of the ``sac:STEPS`` snapshots (``None``: ``CACHE/snapshots``). Neither
+            folder is part of what a continued sweep's plan must keep: a pool's id holds its snapshots'
+            hashes, and every record its pool's content hash.
     """
 
     labels: int = 2000
@@ -122,11 +124,14 @@ class RewardPlan:
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     threads: int = 1
     cache: str = field(default_factory=default_cache)
+    snapshots: str | None = None
 
     def __post_init__(self) -> None:
         """Refuse a plan that cannot run, in one line naming the field."""
         object.__setattr__(self, "policies", tuple(self.policies))
         object.__setattr__(self, "cache", str(self.cache))
+        if self.snapshots is not None:
+            object.__setattr__(self, "snapshots", str(self.snapshots))
         for name, low in (("labels", 1), ("per_session", 1), ("heldout_pairs", 1), ("threads", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -164,7 +169,7 @@ def run_reward_cell(
     cell_dir.mkdir(parents=True, exist_ok=True)
     factory = load_learner(cell.learner, root)
     teacher = parse_teacher(cell.teacher)
-    pool = load_pool(plan.pool_spec(cell.task), plan.cache)
+    pool = load_pool(plan.pool_spec(cell.task), plan.cache, plan.snapshots)
     pairs = training_pairs(pool, cell.teacher, cell.seed, plan.labels, plan.per_session)
     held = heldout_pairs(pool, cell.seed, plan.heldout_pairs, plan.clear_gap)
     config = RewardLearnerConfig(

@@ -4,7 +4,8 @@ r"""``pbrl-bench reward``: the reward-learning track's sweep, its state, its rep
         --tasks Walker-walk,Hammer --teachers mistake0.1,mistake0.3 --seeds 0-4 --out results/DIR
         [--labels 2000 --per-session 100 --heldout-pairs 5000 --clear-gap 0.5]
         [--policies random,sac:3000,sac:8000,sac:20000 --episodes 6 --action-noise 0.3 --pool-seed 0]
-        [--cache DIR] [--preset cpu] [--backend local|ray] [--workers N] [--set LEARNER:KEY=VALUE]
+        [--cache DIR] [--snapshots DIR] [--preset cpu] [--backend local|ray] [--workers N]
+        [--set LEARNER:KEY=VALUE]
     pbrl-bench reward run --sweep benchmarks/sweeps/reward.toml   # the same, from a TOML file
     pbrl-bench reward status results/DIR
     pbrl-bench reward report results/DIR
@@ -12,9 +13,9 @@ r"""``pbrl-bench reward``: the reward-learning track's sweep, its state, its rep
 
 A sweep file holds the ``run`` options' keys (``learners``, ``tasks``, ``teachers``, ``seeds``, ``labels``,
 ``per_session``, ``heldout_pairs``, ``clear_gap``, ``policies``, ``episodes``, ``action_noise``,
-``pool_seed``, ``segment_length``, ``preset``, ``cache``, ``out``, ``backend``, ``workers``, ``threads``,
-``ray_address``, ``cpus_per_cell``) and the table ``[overrides.LEARNER]``; options given on the command
-line win over the file. Errors are one line, ``pbrl-bench reward: error: ...``, exit status 2.
+``pool_seed``, ``segment_length``, ``preset``, ``cache``, ``snapshots``, ``out``, ``backend``, ``workers``,
+``threads``, ``ray_address``, ``cpus_per_cell``) and the table ``[overrides.LEARNER]``; options given on
+the command line win over the file. Errors are one line, ``pbrl-bench reward: error: ...``, exit status 2.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from pbrl_envs.benchmark.settings import check_settings, int_at_least
 
 _PLAN_KEYS = {
     "labels", "per_session", "heldout_pairs", "clear_gap", "policies", "episodes", "action_noise",
-    "pool_seed", "segment_length", "preset", "threads", "cache",
+    "pool_seed", "segment_length", "preset", "threads", "cache", "snapshots",
 }  # fmt: skip
 _RUN_KEYS = _PLAN_KEYS | {
     "learners", "tasks", "teachers", "seeds", "out", "backend", "workers", "ray_address", "cpus_per_cell",
@@ -58,6 +59,7 @@ def _parser() -> argparse.ArgumentParser:
         ("episodes", int, "pool episodes per policy (6)"), ("action-noise", float, "pool action noise (0.3)"),
         ("pool-seed", int, "the pools' seed (0)"), ("segment-length", int, "steps per segment (the task's)"),
         ("preset", str, "size preset handed to the learners (cpu)"), ("cache", str, "the pool cache folder"),
+        ("snapshots", str, "the folder of the sac:STEPS snapshots (CACHE/snapshots)"),
         ("out", Path, "the sweep's folder"), ("backend", str, "local (default) or ray"),
         ("workers", int, "parallel cells of the local backend"), ("threads", int, "torch threads a cell"),
         ("ray-address", str, "the Ray cluster to join"), ("cpus-per-cell", float, "Ray num_cpus a cell"),

@@ -9,10 +9,11 @@ held-out pool; the others to the training pool, which the track's sampler draws 
 
 Policies (:attr:`PoolSpec.policies`): ``random`` (uniform), ``linear`` (a fixed random linear map, a cheap
 deterministic policy of another quality), ``sac:STEPS`` (the snapshot of a true-reward SAC run after
-``STEPS`` steps, ``CACHE/snapshots/{task}_sac_{STEPS}.npz``, the layout ``reward_robustness.py`` trains
-and caches them in), or the path of such a snapshot. Every policy but ``random`` adds seeded Gaussian
-action noise of ``action_noise``. The default set is ``reward_robustness.py``'s: random and the SAC
-snapshots at 3000, 8000 and 20,000 steps.
+``STEPS`` steps, ``SNAPSHOTS/{task}_sac_{STEPS}.npz``, the layout ``reward_robustness.py`` trains and
+caches them in; ``SNAPSHOTS`` is ``CACHE/snapshots`` unless given, and the repository's own are in
+``benchmarks/results/reward_robustness/cache/snapshots``), or the path of such a snapshot. Every policy
+but ``random`` adds seeded Gaussian action noise of ``action_noise``. The default set is
+``reward_robustness.py``'s: random and the SAC snapshots at 3000, 8000 and 20,000 steps.
 
 Everything is drawn from ``seed``: the env resets (one stream) and each policy's draws (a stream per
 policy, spawned from the seed by index, so adding a policy at the end leaves the others' segments alone).
@@ -100,37 +101,37 @@ class PoolSpec:
         ):
             raise ValueError(f"action_noise must be a number >= 0, got {self.action_noise!r}")
 
-    def snapshot(self, policy: str, cache: Path) -> Path | None:
-        """The snapshot file a policy source names (``None`` for ``random`` and ``linear``)."""
+    def snapshot(self, policy: str, snapshots: Path) -> Path | None:
+        """The snapshot file a policy source names in the folder ``snapshots`` (``None``: random, linear)."""
         if policy in ("random", "linear"):
             return None
         kind, colon, steps = policy.partition(":")
         if kind == "sac" and colon:
-            return cache / "snapshots" / f"{self.task}_sac_{steps}.npz"
+            return snapshots / f"{self.task}_sac_{steps}.npz"
         return Path(policy)
 
-    def defining(self, cache: Path) -> dict[str, Any]:
+    def defining(self, snapshots: Path) -> dict[str, Any]:
         """The fields that decide the pool's content (its id hashes them), each snapshot by its SHA-256.
 
         Raises:
             ValueError: A policy is none of the allowed forms, or its snapshot file is missing.
         """
-        snapshots = {}
+        hashes = {}
         for policy in self.policies:
-            path = self.snapshot(policy, cache)
+            path = self.snapshot(policy, snapshots)
             if path is None:
                 continue
             if path.suffix != ".npz" or not path.is_file():
                 hint = (
                     "train and cache it with benchmarks/reward_robustness.py (a true-reward SAC run), or "
-                    "give --cache the folder that holds snapshots/"
+                    "give --snapshots the folder that holds it"
                     if policy.startswith("sac:")
                     else "allowed: random, linear, sac:STEPS (a cached snapshot) or the path of an .npz "
                     "snapshot"
                 )
                 raise ValueError(f"pool policy {policy!r}: no snapshot file {path}; {hint}")
-            snapshots[policy] = hashlib.sha256(path.read_bytes()).hexdigest()
-        return {"format": FORMAT, **asdict(self), "policies": list(self.policies), "snapshots": snapshots}
+            hashes[policy] = hashlib.sha256(path.read_bytes()).hexdigest()
+        return {"format": FORMAT, **asdict(self), "policies": list(self.policies), "snapshots": hashes}
 
 
 @dataclass(frozen=True)
@@ -204,24 +205,28 @@ def content_hash(arrays: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
-def pool_folder(spec: PoolSpec, cache: str | Path) -> Path:
+def snapshots_folder(cache: str | Path, snapshots: str | Path | None = None) -> Path:
+    """Where ``sac:STEPS`` snapshots are found: ``snapshots``, or else ``CACHE/snapshots``."""
+    return Path(cache) / "snapshots" if snapshots is None else Path(snapshots)
+
+
+def pool_folder(spec: PoolSpec, cache: str | Path, snapshots: str | Path | None = None) -> Path:
     """``CACHE/reward_pools/{task}-{id}``: ``id`` hashes :meth:`PoolSpec.defining`."""
-    cache = Path(cache)
-    text = json.dumps(spec.defining(cache), sort_keys=True)
-    return cache / "reward_pools" / f"{spec.task}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+    text = json.dumps(spec.defining(snapshots_folder(cache, snapshots)), sort_keys=True)
+    return Path(cache) / "reward_pools" / f"{spec.task}-{hashlib.sha256(text.encode()).hexdigest()[:12]}"
 
 
-def load_pool(spec: PoolSpec, cache: str | Path) -> Pool:
-    """The pool of ``spec`` from ``cache``, made and cached first if it is not there.
+def load_pool(spec: PoolSpec, cache: str | Path, snapshots: str | Path | None = None) -> Pool:
+    """The pool of ``spec`` from ``cache`` (snapshots from :func:`snapshots_folder`), made first if missing.
 
     Raises:
         ValueError: The cached pool is damaged (one line naming the folder: unreadable, another spec, or a
             content hash that does not match), or the spec cannot be made.
     """
-    folder = pool_folder(spec, cache)
+    folder, found = pool_folder(spec, cache, snapshots), snapshots_folder(cache, snapshots)
     if not (folder / "spec.json").exists():
-        make_pool(spec, Path(cache), folder)
-    return read_pool(folder, spec.defining(Path(cache)))
+        make_pool(spec, found, folder)
+    return read_pool(folder, spec.defining(found))
 
 
 def read_pool(folder: Path, defining: dict[str, Any] | None = None) -> Pool:
@@ -254,18 +259,22 @@ def read_pool(folder: Path, defining: dict[str, Any] | None = None) -> Pool:
     return Pool(**arrays, policy_names=tuple(stored["spec"]["policies"]), content_hash=found, folder=folder)
 
 
-def make_pool(spec: PoolSpec, cache: Path, folder: Path) -> None:
+def make_pool(spec: PoolSpec, snapshots: Path, folder: Path) -> None:
     """Roll the spec's policies out and write ``folder`` (through a temporary folder, renamed at the end)."""
     from pbrl_envs.benchmark.cell import provenance
 
-    arrays = roll_out(spec, cache)
+    arrays = roll_out(spec, snapshots)
     temporary = folder.with_name(f".{folder.name}.making")
     shutil.rmtree(temporary, ignore_errors=True)
     temporary.mkdir(parents=True)
     with atomic_path(temporary / "pool.npz") as path, path.open("wb") as handle:
         np.savez_compressed(handle, **arrays)
     made_with = provenance()["versions"]
-    document = {"spec": spec.defining(cache), "content_hash": content_hash(arrays), "made_with": made_with}
+    document = {
+        "spec": spec.defining(snapshots),
+        "content_hash": content_hash(arrays),
+        "made_with": made_with,
+    }
     with atomic_path(temporary / "spec.json") as path:
         path.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
     try:
@@ -274,7 +283,7 @@ def make_pool(spec: PoolSpec, cache: Path, folder: Path) -> None:
         shutil.rmtree(temporary, ignore_errors=True)
 
 
-def roll_out(spec: PoolSpec, cache: Path) -> dict[str, np.ndarray]:
+def roll_out(spec: PoolSpec, snapshots: Path) -> dict[str, np.ndarray]:
     """The pool's arrays (:data:`ARRAYS`), rolled out as the module docstring says."""
     import gymnasium as gym
 
@@ -291,7 +300,7 @@ def roll_out(spec: PoolSpec, cache: Path) -> dict[str, np.ndarray]:
     obs_dim = env.observation_space.shape[0]
     parts: dict[str, list[np.ndarray]] = {name: [] for name in ARRAYS}
     for k, (source, stream) in enumerate(zip(spec.policies, streams, strict=True)):
-        snapshot = spec.snapshot(source, cache)
+        snapshot = spec.snapshot(source, snapshots)
         noise = 0.0 if source == "random" else float(spec.action_noise)
         policy = make_policy(source if snapshot is None else str(snapshot), env.action_space, obs_dim,
                              np.random.default_rng(stream), noise)  # fmt: skip

@@ -6,8 +6,9 @@ grid, the plan and the folder relative ``file.py:Class`` learners are found in) 
 cell, with ``record.json`` once the cell finished or ``error.json`` if it crashed. Running the same sweep
 again skips finished cells, skips failed ones unless ``retry_failed``, and runs the rest from the start,
 including cells whose ``record.json`` is not a good record (kept as ``record.json.invalid``). The grid may
-grow between runs; the plan may not change, except for ``cache`` (where the pools are kept, not what
-they are: every record holds its pool's content hash).
+grow between runs; the plan may not change, except for ``cache`` and ``snapshots`` (where pools and
+snapshots are kept, not what they are: a pool's id holds its snapshots' hashes, a record its pool's
+content hash).
 
 Every task's pool is made (or read and checked) here, before any cell runs, so cells never race to make
 one and a damaged cache stops the sweep with one line before it starts.
@@ -38,7 +39,7 @@ from pbrl_envs.reward_track.pools import load_pool
 from pbrl_envs.reward_track.records import cell_state
 from pbrl_envs.reward_track.sessions import parse_teacher
 
-UNCHECKED_PLAN_FIELDS = ("cache",)
+UNCHECKED_PLAN_FIELDS = ("cache", "snapshots")
 """Plan fields a continued sweep may change."""
 
 
@@ -112,7 +113,7 @@ class RewardSweep:
         out = Path(out)
         self._write_definition(out)
         for task in self.tasks:
-            load_pool(self.plan.pool_spec(task), self.plan.cache)
+            load_pool(self.plan.pool_spec(task), self.plan.cache, self.plan.snapshots)
         summary, todo = SweepSummary(), []
         for cell in self.cells:
             state = cell_state(out, cell)

@@ -303,3 +303,21 @@ def test_the_ray_backend_runs_reward_cells_as_the_local_one_does(cache, tmp_path
         assert [cell_state(tmp_path / backend, c) for c in sweep.cells] == ["finished", "finished"]
     ray_records, local_records = (read_records(tmp_path / backend)[0] for backend in ("ray", "local"))
     assert [r["metrics"] for r in ray_records] == [r["metrics"] for r in local_records]
+
+
+def test_a_pools_id_holds_its_snapshots_content(tmp_path):
+    from pathlib import Path
+
+    repo = Path(HERE).resolve().parents[2] / "benchmarks/results/reward_robustness/cache/snapshots"
+    spec = PoolSpec("Walker-walk", policies=("random", "sac:3000"))
+    mine = tmp_path / "snapshots"
+    mine.mkdir()
+    shutil.copy(repo / "Walker-walk_sac_3000.npz", mine)
+    same = pool_folder(spec, tmp_path, repo), pool_folder(spec, tmp_path)  # CACHE/snapshots by default
+    assert same[0] == same[1] and same[0].parent == tmp_path / "reward_pools"
+    with np.load(mine / "Walker-walk_sac_3000.npz") as data:
+        weights = {k: data[k] for k in data.files}
+    weights["mu.bias"] = weights["mu.bias"] + 1.0  # another SAC run's snapshot
+    np.savez_compressed(mine / "Walker-walk_sac_3000.npz", **weights)
+    assert pool_folder(spec, tmp_path) != same[0]
+    assert spec.defining(mine)["snapshots"]["sac:3000"] != spec.defining(repo)["snapshots"]["sac:3000"]
