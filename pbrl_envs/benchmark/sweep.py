@@ -241,8 +241,16 @@ def recorded_cells(out: str | Path) -> list[Cell]:
     path = Path(out) / "sweep.json"
     if not path.exists():
         raise FileNotFoundError(f"{out} holds no sweep (no sweep.json)")
+    refuse_reward_sweep(out)
     definition = json.loads(path.read_text())
     return grid(definition["algos"], definition["envs"], definition["seeds"])
+
+
+def refuse_reward_sweep(out: str | Path) -> None:
+    """A one-line ``ValueError`` if ``out`` holds a reward-track sweep (:mod:`pbrl_envs.reward_track`)."""
+    path = Path(out) / "sweep.json"
+    if path.exists() and json.loads(path.read_text()).get("track") == "reward":
+        raise ValueError(f"{out} holds a reward-track sweep: see pbrl-bench reward status|report {out}")
 
 
 def cell_state(out: Path, cell: Cell) -> str:

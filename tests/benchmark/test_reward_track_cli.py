@@ -154,3 +154,12 @@ def test_a_setting_reaches_its_learner_by_its_full_or_short_name(tmp_path, capsy
     assert (
         code == 1 and "ValueError: LinearBT: unknown setting(s) ['stpes']; allowed: steps, lr, l2" in stdout
     )
+
+
+def test_the_rl_tracks_commands_refuse_a_reward_sweep_folder_in_one_line(tmp_path, capsys):
+    (tmp_path / "sweep.json").write_text(json.dumps({"track": "reward", "learners": ["pebble"]}))
+    for command in ("status", "report"):
+        assert main([command, str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip()
+        hint = f"see pbrl-bench reward status|report {tmp_path}"
+        assert err == f"pbrl-bench: error: {tmp_path} holds a reward-track sweep: {hint}"
