@@ -24,6 +24,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import inspect
+import re
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -49,12 +50,30 @@ def registered(group: str) -> dict[str, str]:
 def describe(factory: AlgorithmFactory) -> str:
     """An algorithm's one-line description: the factory's ``description``, else its docstring's first line.
 
+    Docstring markup is dropped (a role's target stays, the inline-code quotes go), so that
+    ``pbrl-bench list`` shows plain text.
+
     Example:
         >>> describe(load_algorithm("sac"))
-        'Build :class:`TrueRewardSAC` (the ``sac`` entry point).'
+        'upper bound: SB3 SAC on the true reward (not PbRL)'
+        >>> def make(env, seed, config):
+        ...     '''Build :class:`~my_package.MyAgent` (``my-algo``).'''
+        >>> describe(make)
+        'Build MyAgent (my-algo).'
     """
     text = getattr(factory, "description", None) or (inspect.getdoc(factory) or "").strip()
-    return text.splitlines()[0] if text else "(no description: give the factory a docstring)"
+    if not text:
+        return "(no description: give the factory a docstring)"
+    return plain_text(text.splitlines()[0])
+
+
+_ROLE = re.compile(r":[\w.:-]+:`(~?)([^`]+)`")
+
+
+def plain_text(line: str) -> str:
+    """``line`` without reStructuredText roles and inline-code quotes."""
+    line = _ROLE.sub(lambda m: m[2].rpartition(".")[2] if m[1] else m[2], line)
+    return line.replace("``", "")
 
 
 def load_algorithm(name: str, root: str | Path | None = None) -> AlgorithmFactory:

@@ -130,3 +130,4 @@ def sac(env: gym.Env, seed: int, config: AlgorithmConfig) -> TrueRewardSAC:
 
 
 sac.reveals_reward = True  # type: ignore[attr-defined]
+sac.description = "upper bound: SB3 SAC on the true reward (not PbRL)"  # type: ignore[attr-defined]

@@ -432,8 +432,9 @@ def test_cli_errors_and_sweep_files(tmp_path, capsys):
     assert "unknown key(s) ['envz']" in capsys.readouterr().err
     assert cli.main(["list"]) == 0
     listed = capsys.readouterr().out.splitlines()
-    sac = "Build :class:`TrueRewardSAC` (the ``sac`` entry point).  [pbrl_envs.benchmark.sac:sac]"
+    sac = "upper bound: SB3 SAC on the true reward (not PbRL)  [pbrl_envs.benchmark.sac:sac]"
     assert f"sac            {sac}" in listed
+    assert not [line for line in listed if ":class:" in line or "``" in line]  # no docstring markup
     rime = next(line for line in listed if line.startswith("rime "))
     assert rime.startswith("rime           RIME: warm start + denoising discriminator (lower and upper")
 
