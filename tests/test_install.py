@@ -124,6 +124,20 @@ def test_the_extras_and_their_modules_agree_with_pyproject():
     assert [d.split(">")[0] for d in core] == ["numpy", "gymnasium"]
 
 
+def test_pytest_says_why_a_test_was_skipped(tmp_path):
+    """``make test`` without chromium skips the browser tests: the summary gives the reason, not a count."""
+    (tmp_path / "test_skips.py").write_text(
+        "import pytest\n\n\ndef test_needs_a_browser():\n    pytest.skip('no /usr/bin/chromium here')\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "-c", str(ROOT / "pyproject.toml"), "--rootdir", str(tmp_path),
+         "-p", "no:cacheprovider", str(tmp_path / "test_skips.py")],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "SKIPPED [1] test_skips.py:5: no /usr/bin/chromium here" in result.stdout, result.stdout
+
+
 def _pip_report(python: pathlib.Path, *args: str, tmp: pathlib.Path) -> list[tuple[str, str]]:
     report = tmp / "report.json"
     subprocess.run(
