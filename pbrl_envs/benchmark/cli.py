@@ -246,9 +246,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _status(args.out)
         if args.command == "report":
             from pbrl_envs.benchmark.report import source, write_report
-            from pbrl_envs.benchmark.sweep import refuse_reward_sweep
+            from pbrl_envs.benchmark.sweep import RL_GRID, read_definition, refuse_reward_sweep
 
             refuse_reward_sweep(args.out)
+            read_definition(args.out, RL_GRID)  # checked here: the report reads its order of algorithms
             for folder in [args.out, *(source(spec)[0] for spec in args.include)]:
                 for record, problem in read_records(folder)[1].items():
                     print(f"pbrl-bench: left out {record}: {problem}", file=sys.stderr)

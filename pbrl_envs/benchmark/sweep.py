@@ -199,8 +199,9 @@ class Sweep:
     def _write_definition(self, out: Path) -> None:
         path = out / "sweep.json"
         plan = self.plan.to_dict()
-        if path.exists():
-            old = json.loads(path.read_text())
+        refuse_reward_sweep(out)
+        old = read_definition(out, RL_GRID)
+        if old is not None:
             old["plan"] = {**LATER_PLAN_FIELDS, **old["plan"]}
             if old["plan"] != plan:
                 changed = sorted(k for k in plan if old["plan"].get(k) != plan[k])
@@ -238,19 +239,61 @@ def recorded_cells(out: str | Path) -> list[Cell]:
     Raises:
         FileNotFoundError: If ``out`` holds no sweep.
     """
-    path = Path(out) / "sweep.json"
-    if not path.exists():
-        raise FileNotFoundError(f"{out} holds no sweep (no sweep.json)")
     refuse_reward_sweep(out)
-    definition = json.loads(path.read_text())
+    definition = read_definition(out, RL_GRID)
+    if definition is None:
+        raise FileNotFoundError(f"{out} holds no sweep (no sweep.json)")
     return grid(definition["algos"], definition["envs"], definition["seeds"])
 
 
 def refuse_reward_sweep(out: str | Path) -> None:
     """A one-line ``ValueError`` if ``out`` holds a reward-track sweep (:mod:`pbrl_envs.reward_track`)."""
-    path = Path(out) / "sweep.json"
-    if path.exists() and json.loads(path.read_text()).get("track") == "reward":
+    definition = read_definition(out)
+    if definition is not None and definition.get("track") == "reward":
         raise ValueError(f"{out} holds a reward-track sweep: see pbrl-bench reward status|report {out}")
+
+
+RL_GRID = ("algos", "envs", "seeds", "plan")
+"""The keys of an RL-track ``sweep.json`` (the reward track's: :data:`pbrl_envs.reward_track.sweep.GRID`)."""
+
+
+def read_definition(out: str | Path, keys: Sequence[str] = ()) -> dict[str, Any] | None:
+    """``out/sweep.json`` as a dict, or ``None`` where ``out`` holds none.
+
+    Args:
+        out: The sweep's folder.
+        keys: Keys the definition must have (``plan`` a JSON object, the others lists).
+
+    Raises:
+        ValueError: The file is not a sweep definition (not JSON, not an object, a key missing or of the
+            wrong type); one line naming the file.
+    """
+    path = Path(out) / "sweep.json"
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a sweep definition (not UTF-8 text)") from None
+    try:
+        definition = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not a sweep definition (not JSON: {error})") from None
+    if not isinstance(definition, dict):
+        raise ValueError(f"{path} is not a sweep definition ({_json_kind(definition)}, not a JSON object)")
+    for key in keys:
+        expected = {} if key == "plan" else []
+        if not isinstance(definition.get(key), type(expected)):
+            found = _json_kind(definition[key]) if key in definition else "missing"
+            wanted = _json_kind(expected)
+            raise ValueError(f"{path} is not a sweep definition (key {key!r} is {found}, expected {wanted})")
+    return definition
+
+
+def _json_kind(value: Any) -> str:
+    names = {dict: "an object", list: "a list", str: "a string", bool: "a boolean", int: "a number",
+             float: "a number"}  # fmt: skip
+    return names.get(type(value), "null")
 
 
 def cell_state(out: Path, cell: Cell) -> str:

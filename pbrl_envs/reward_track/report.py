@@ -16,7 +16,6 @@ named in the report.
 from __future__ import annotations
 
 import itertools
-import json
 from collections import defaultdict
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -28,6 +27,7 @@ from pbrl_envs.benchmark.markdown import section
 from pbrl_envs.benchmark.report import display_names, interval_rng
 from pbrl_envs.benchmark.settings import int_at_least
 from pbrl_envs.benchmark.stats import iqm, probability_of_improvement_per_task_interval, stratified_bootstrap
+from pbrl_envs.benchmark.sweep import read_definition
 from pbrl_envs.reward_track.records import read_records
 
 Groups = Mapping[tuple[str, str, str], Sequence[Mapping[str, Any]]]
@@ -89,8 +89,7 @@ def group(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str, str], li
 def _learner_order(out: Path, records: Sequence[Mapping[str, Any]]) -> list[str]:
     """The sweep file's learner order, then any others sorted; only learners with records."""
     present = {r["cell"]["learner"] for r in records}
-    definition = out / "sweep.json"
-    order = json.loads(definition.read_text()).get("learners", []) if definition.exists() else []
+    order = (read_definition(out) or {}).get("learners", [])
     return [lr for lr in order if lr in present] + sorted(present - set(order))
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pbrl_envs.benchmark.cell import write_json
-from pbrl_envs.benchmark.sweep import BACKENDS, Progress, SweepSummary, _run_local, _run_ray
+from pbrl_envs.benchmark.sweep import BACKENDS, Progress, SweepSummary, _run_local, _run_ray, read_definition
 from pbrl_envs.reward_track.cells import RewardCell, RewardPlan, run_reward_cell_safely
 from pbrl_envs.reward_track.learner import load_learner
 from pbrl_envs.reward_track.pools import load_pool
@@ -41,6 +41,8 @@ from pbrl_envs.reward_track.sessions import parse_teacher
 
 UNCHECKED_PLAN_FIELDS = ("cache", "snapshots")
 """Plan fields a continued sweep may change."""
+GRID = ("learners", "tasks", "teachers", "seeds", "plan")
+"""The keys of a reward-track ``sweep.json`` besides ``track`` and ``root``."""
 
 
 @dataclass(frozen=True)
@@ -154,10 +156,11 @@ class RewardSweep:
         plan = self.plan.to_dict()
         grid_now = {"learners": list(self.learners), "tasks": list(self.tasks),
                     "teachers": list(self.teachers), "seeds": list(self.seeds)}  # fmt: skip
-        if path.exists():
-            old = json.loads(path.read_text())
+        old = read_definition(out)
+        if old is not None:
             if old.get("track") != "reward":
                 raise ValueError(f"{out} holds an RL-track sweep (pbrl-bench run); use another --out")
+            read_definition(out, GRID)
             changed = sorted(
                 k for k in plan if k not in UNCHECKED_PLAN_FIELDS and old["plan"].get(k) != plan[k]
             )
@@ -184,10 +187,10 @@ def recorded_cells(out: str | Path) -> list[RewardCell]:
         FileNotFoundError: ``out`` holds no sweep.
         ValueError: ``out`` holds an RL-track sweep.
     """
-    path = Path(out) / "sweep.json"
-    if not path.exists():
+    definition = read_definition(out)
+    if definition is None:
         raise FileNotFoundError(f"{out} holds no sweep (no sweep.json)")
-    definition = json.loads(path.read_text())
     if definition.get("track") != "reward":
         raise ValueError(f"{out} holds an RL-track sweep: see pbrl-bench status {out}")
+    definition = read_definition(out, GRID)
     return grid(definition["learners"], definition["tasks"], definition["teachers"], definition["seeds"])

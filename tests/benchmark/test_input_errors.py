@@ -222,6 +222,29 @@ def test_a_sweep_file_that_is_not_toml_is_refused_naming_it(tmp_path, capsys):
     assert f"{path} is not valid TOML" in one_line_error(["run", "--sweep", str(path)], capsys)
 
 
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ("{'seeds': [0]}", "not JSON: Expecting property name enclosed in double quotes: line 1 column 2"),
+        ("", "not JSON: Expecting value: line 1 column 1"),
+        ("[1, 2]", "a list, not a JSON object"),
+        ('{"algos": ["sac"], "envs": "PbRL/Reacher-oracle-v0", "seeds": [0], "plan": {}}',
+         "key 'envs' is a string, expected a list"),
+        ('{"algos": ["sac"], "envs": [], "seeds": [0]}', "key 'plan' is missing, expected an object"),
+    ],
+)  # fmt: skip
+def test_a_damaged_sweep_json_is_refused_naming_it(tmp_path, capsys, text, problem):
+    (tmp_path / "sweep.json").write_text(text)
+    message = f"{tmp_path / 'sweep.json'} is not a sweep definition ({problem}"
+    run = ["run", "--algos", "sac", "--envs", FAST_ENV, "--seeds", "0", "--out", str(tmp_path)]
+    for argv in (["status", str(tmp_path)], ["report", str(tmp_path)], run):
+        assert message in one_line_error(argv, capsys), argv
+    assert main(["reward", "status", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    # An object without a key of this track's grid is the other track's sweep, and the reward track says so.
+    assert err.count("\n") == 1 and (message in err or "holds an RL-track sweep" in err), err
+
+
 def test_the_sweep_files_in_the_repository_pass_the_checks():
     from pbrl_envs.benchmark.cli import _load_sweep_file
 
