@@ -210,6 +210,14 @@ class History:
                 f"saved state field 'history/num_steps' is {num_steps}, but the history holds {held} steps "
                 f"(at least 1 and at most num_steps when num_steps > 0)"
             )
+        if held < min(num_steps, self.capacity):
+            # A history holds every step until it is full, so fewer steps than num_steps mean a saved history
+            # of exactly that capacity; a larger one here would claim the ids before them, never recorded.
+            raise ValueError(
+                f"saved state field 'history/num_steps' is {num_steps}, but the history holds only {held} "
+                f"steps: a history holds every step until it is full, so this is one of history_capacity="
+                f"{held}, and this env's is {self.capacity} (make the env with history_capacity <= {held})"
+            )
         episodes = arrays["episodes"]
         if held and (episodes[0] < 0 or (np.diff(episodes) < 0).any()):
             raise ValueError("saved state field 'history/episodes' must be non-negative and non-decreasing")

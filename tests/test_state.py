@@ -69,6 +69,21 @@ def test_restore_into_a_smaller_history_keeps_the_newest_steps(tmp_path):
         small.segment(150)
 
 
+def test_an_evicting_history_restores_into_one_of_its_capacity_and_is_refused_by_a_larger_one():
+    original = gym.make(ENV_ID, history_capacity=100)
+    rollout(original, 300)
+    state = original.unwrapped.state_dict()
+    same = gym.make(ENV_ID, history_capacity=100).unwrapped
+    same.load_state_dict(state)
+    assert (same.num_steps, same.oldest_step_id) == (300, 200)
+    np.testing.assert_array_equal(same.segment_starts(), original.unwrapped.segment_starts())
+    larger = gym.make(ENV_ID).unwrapped  # it would claim step ids 0..199 held, which it never recorded
+    with pytest.raises(ValueError, match=r"'history/num_steps' is 300, but the history holds only 100 steps.*"
+                       r"history_capacity=100, and this env's is 100000"):  # fmt: skip
+        larger.load_state_dict(state)
+    assert larger.num_steps == 0
+
+
 @pytest.mark.parametrize(
     ("other_id", "kwargs", "match"),
     [
@@ -187,6 +202,7 @@ BAD_FIELDS = [
     ("history/num_steps", -1, "'history/num_steps' is -1"),
     ("history/num_steps", 100, "'history/num_steps' is 100, but the history holds 400 steps"),
     ("history/num_steps", None, "'history/num_steps'"),
+    ("history/num_steps", 10**9, "'history/num_steps' is 1000000000, but the history holds only 400 steps"),
     ("history/rewards", np.zeros(399), "history/* hold different numbers of steps"),
     ("history/rewards", np.full(400, np.inf), "'history/rewards' holds non-finite values"),
     ("history/episodes", np.arange(400)[::-1].copy(), "'history/episodes' must be non-negative and non-decr"),
