@@ -76,9 +76,19 @@ def parse_value(text: str, hint: Any, name: str) -> Any:
     raise ValueError(f"--{name}: cannot parse {text!r}")
 
 
+class _Parser(argparse.ArgumentParser):
+    """A parser whose errors are one line, ``rime-train: error: ...``.
+
+    The usage of every config option (about 50 lines) is for ``--help``, not printed above the error.
+    """
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser: the run options, then one option per config field."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rime-train",
         description="Train RIME, PEBBLE, an ablation or a robust-training baseline on a PbRL/... env.",
         epilog="Config options default to the preset's value; [base: X] is the value before any preset.",

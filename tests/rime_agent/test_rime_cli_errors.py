@@ -39,3 +39,21 @@ def test_run_dir_that_is_a_file_or_under_one_is_refused(tmp_path, capsys):
     error = cli_error(["--env", FAST_ENV, "--run-dir", str(file / "run")], capsys)
     assert f"--run-dir {file / 'run'} lies under {file}, which is a file" in error
     assert file.read_text() == "mine"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--env", FAST_ENV, "--sac.batch_size", "abc"], "--sac.batch_size takes an int, got 'abc'"),
+        (["--env", FAST_ENV, "--algo", "rimee"], "argument --algo: invalid choice: 'rimee'"),
+        (["--env", FAST_ENV, "--seed", "x"], "argument --seed: invalid int value: 'x'"),
+        (["--sac.batch_size", "64"], "--env is required (or --resume RUN_DIR)"),
+        (["--env", FAST_ENV, "--no-such-option", "1"], "unrecognized arguments: --no-such-option 1"),
+    ],
+)
+def test_a_bad_value_is_one_line_without_the_usage(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rime-train: error: ") and message in lines[0], lines
