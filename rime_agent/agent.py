@@ -41,6 +41,7 @@ from stable_baselines3.common.utils import get_device
 from tqdm.auto import tqdm
 
 from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig
+from pbrl_envs.progress import bar_wanted
 from rime_agent.baselines import mrn, rune
 from rime_agent.baselines.surf import SURF, UnlabelledPairs
 from rime_agent.config import RIMEConfig
@@ -50,7 +51,7 @@ from rime_agent.intrinsic import StateEntropyReward
 from rime_agent.persistence import load_checkpoint, load_model_file, save_checkpoint, save_model_file
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
-from rime_agent.progress import bar_wanted, evaluation_line, session_line
+from rime_agent.progress import evaluation_line, session_line
 from rime_agent.queries import choose, draw_pairs, segment_starts
 from rime_agent.reward_training import build_reward_learner
 from rime_agent.run_dir import RunDir, latest_checkpoint, set_aside_outputs

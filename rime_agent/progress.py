@@ -2,7 +2,7 @@
 
 The lines go to whatever ``report`` the caller gives :class:`rime_agent.RIME` (``rime-train`` prints
 them; the library and the benchmark runner stay quiet). The tqdm bar is drawn only when stderr is a
-terminal: in a log file its carriage returns would add about 78 KB per 2k steps.
+terminal (:func:`pbrl_envs.progress.bar_wanted`, which ``pbrl-bench run`` uses too).
 
 Example:
     >>> print(session_line({"session": 2, "step": 5800, "asked": 100, "skipped": 0, "labels": 200,
@@ -16,9 +16,8 @@ Example:
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
-from typing import Any, TextIO
+from typing import Any
 
 
 def session_line(row: Mapping[str, Any]) -> str:
@@ -39,12 +38,6 @@ def session_line(row: Mapping[str, Any]) -> str:
 def evaluation_line(step: int, metric: str, value: float, episodes: int) -> str:
     """One line of an evaluation."""
     return f"eval at step {step}: {metric} {value:.1f} ({episodes} episodes)"
-
-
-def bar_wanted(enabled: bool, stream: TextIO | None = None) -> bool:
-    """Whether to draw the progress bar: asked for, and stderr (or ``stream``) is a terminal."""
-    stream = sys.stderr if stream is None else stream
-    return enabled and bool(getattr(stream, "isatty", lambda: False)())
 
 
 def _percent(value: Any) -> str:

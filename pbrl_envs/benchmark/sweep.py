@@ -36,6 +36,7 @@ from typing import Any
 from pbrl_envs.benchmark.cell import Cell, RunPlan, run_cell_safely, write_json
 from pbrl_envs.benchmark.records import read_record
 from pbrl_envs.extras import require
+from pbrl_envs.progress import bar_wanted
 
 BACKENDS = ("local", "ray")
 
@@ -192,7 +193,7 @@ class Sweep:
             else:
                 summary.failed += 1
                 summary.errors[cell.key] = result.get("error", "unknown error")
-            display.done(failed=result.get("status") != "finished")
+            display.done(failed=result.get("status") != "finished", key=cell.key)
         display.close()
         return summary
 
@@ -339,30 +340,50 @@ def _cell_dir(out: Path, cell: Cell) -> Path:
 
 
 class Progress:
-    """The progress display: cells done, running and failed of this call, with an ETA (tqdm, on stderr)."""
+    """The progress display on stderr: cells done, running and failed of this call.
+
+    On a terminal a tqdm bar with an ETA; elsewhere (a log file, a pipe) a line per ended cell instead,
+    since the bar's carriage returns would pile up there (:func:`pbrl_envs.progress.bar_wanted`, the test
+    ``rime-train`` makes too). Nothing when not ``enabled`` (``--quiet``).
+    """
 
     def __init__(self, total: int, enabled: bool) -> None:
-        require("bench", ("tqdm",), "pbrl-bench's progress display")
-        from tqdm.auto import tqdm
+        self.bar = None
+        if bar_wanted(enabled):
+            require("bench", ("tqdm",), "pbrl-bench's progress display")
+            from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=total, desc="cells", unit="cell", disable=not enabled, dynamic_ncols=True)
+            self.bar = tqdm(total=total, desc="cells", unit="cell", dynamic_ncols=True)
+        self.lines = enabled and self.bar is None
+        self.total = total
+        self.ended = 0
         self.failed = 0
         self.running = 0
 
     def show(self, running: int) -> None:
         """Refresh with the number of cells running now."""
         self.running = running
-        self.bar.set_postfix_str(f"running {running}, failed {self.failed}", refresh=True)
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"running {running}, failed {self.failed}", refresh=True)
 
-    def done(self, failed: bool) -> None:
-        """One more cell ended."""
+    def done(self, failed: bool, key: str = "") -> None:
+        """One more cell ended (``key``: which, for the line in a log)."""
         self.failed += failed
-        self.bar.update(1)
-        self.show(self.running)
+        self.ended += 1
+        if self.bar is not None:
+            self.bar.update(1)
+            self.show(self.running)
+        elif self.lines:
+            what = f" {key}" if key else ""
+            print(
+                f"pbrl-bench: cell{what} {'failed' if failed else 'finished'} ({self.ended}/{self.total} "
+                f"ended, {self.failed} failed)", file=sys.stderr, flush=True,
+            )  # fmt: skip
 
     def close(self) -> None:
         """Close the display."""
-        self.bar.close()
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _running(out: Path, cells: Iterable[Cell], since: float) -> int:

@@ -147,7 +147,7 @@ class RewardSweep:
             else:
                 summary.failed += 1
                 summary.errors[cell.key] = result.get("error", "unknown error")
-            display.done(failed=not finished)
+            display.done(failed=not finished, key=cell.key)
         display.close()
         return summary
 

@@ -268,3 +268,39 @@ def test_the_modules_examples_run():
     for module in (paper, records, report, session_tables, settings, sweep):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted > 0 and result.failed == 0
+
+
+# ------------------------------------------------------------------------------------ progress
+def test_progress_in_a_log_is_a_line_per_cell_and_a_bar_only_on_a_terminal(capsys, monkeypatch):
+    import io
+    import sys
+
+    from pbrl_envs.benchmark.sweep import Progress
+
+    display = Progress(2, enabled=True)  # capsys's stderr is not a terminal, like a log file
+    display.show(2)
+    display.done(failed=False, key="sac__a__seed0")
+    display.done(failed=True, key="sac__a__seed1")
+    display.close()
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    assert err.splitlines() == [
+        "pbrl-bench: cell sac__a__seed0 finished (1/2 ended, 0 failed)",
+        "pbrl-bench: cell sac__a__seed1 failed (2/2 ended, 1 failed)",
+    ]
+    quiet = Progress(2, enabled=False)
+    quiet.done(failed=False, key="x")
+    quiet.close()
+    assert capsys.readouterr().err == ""
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    terminal = Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    bar = Progress(1, enabled=True)
+    bar.done(failed=False, key="x")
+    bar.close()
+    drawn = terminal.getvalue()
+    assert "\r" in drawn and "1/1" in drawn and "pbrl-bench: cell" not in drawn
