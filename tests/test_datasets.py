@@ -239,6 +239,19 @@ def test_generated_transitions_are_the_minari_dataset(tmp_path, monkeypatch):
     np.testing.assert_array_equal(data["eval_rational_labels"][decided], rational[decided])
 
 
+def test_export_and_generate_name_their_minari_datasets_by_one_rule(tmp_path):
+    env = asked(gym.make(f"PbRL/{FAST_TASK}-mistake0.3-v0"), pairs=2)
+    path = env.unwrapped.export_preferences(str(tmp_path / "p.npz"), minari_root=tmp_path / "m")
+    exported = load_dataset(path)
+    run = str(exported["run"][0])  # a live env's run: teacher-seed-SEED
+    assert str(exported["minari_dataset"]) == f"pbrl/{FAST_TASK}/{run}-v0"  # not pbrl/Reacher-mistake0_3/...
+    made = generate(OfflineSpec(**SMALL, seed=0), tmp_path / "g")
+    generated = load_dataset(made.pairs_path)
+    assert str(generated["run"][0]) == "random-equal0.1_mistake0.2-s0"
+    assert made.dataset_id == str(generated["minari_dataset"])
+    assert made.dataset_id == f"pbrl/{FAST_TASK}/random-equal0_1_mistake0_2-s0-v0"
+
+
 def test_the_numpy_snapshot_actor_is_sb3_s_deterministic_action():
     import torch
     from stable_baselines3 import SAC

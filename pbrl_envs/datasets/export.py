@@ -75,9 +75,37 @@ def export_preferences(
 
 
 def default_dataset_id(run: RunData) -> str:
-    """``pbrl/{task}/{run}-v0``, with characters Minari refuses in a name replaced by ``_``."""
-    task = run.env_id.removeprefix("PbRL/").rsplit("-v", 1)[0]
-    return f"pbrl/{_safe(task)}/{_safe(run.run)}-v0"
+    """``pbrl/{task}/{run}-v0``, with characters Minari refuses in a name replaced by ``_``.
+
+    The one naming rule of both paths: the namespace is the task alone (Minari's convention: the
+    environment, then the data's source), the name is the run's. ``pbrl-envs export`` names a run by its
+    directory (``rime-train``'s names hold the env id, so its teacher) or, for a live env, its run name;
+    :func:`pbrl_envs.datasets.generate` names its run ``{policy}-{teacher}-s{seed}``. Ids written before this
+    rule (``pbrl/{task}-{teacher}/{run}-v0`` by export) stay loadable: a preference file keeps its dataset's
+    id in ``minari_dataset``.
+
+    Example:
+        >>> from pbrl_envs.datasets.runs import RunData
+        >>> run = RunData("PbRL/Walker-walk-mistake0.3-v0", "mistake0.3", "random-mistake0.3-s0", {}, 50,
+        ...               None, None)
+        >>> default_dataset_id(run)
+        'pbrl/Walker-walk/random-mistake0_3-s0-v0'
+    """
+    return f"pbrl/{_safe(task_of(run.env_id))}/{_safe(run.run)}-v0"
+
+
+def task_of(env_id: str) -> str:
+    """The task of a ``PbRL/{task}-{teacher}-v{N}`` id (the longest task name it starts with).
+
+    Example:
+        >>> task_of("PbRL/Hopper-backflip-equal0.1_mistake0.3-v0"), task_of("PbRL/Walker-walk-human-v0")
+        ('Hopper-backflip', 'Walker-walk')
+    """
+    from pbrl_envs.suites import TASKS
+
+    name = env_id.removeprefix("PbRL/")
+    found = [task for task in TASKS if name.startswith(f"{task}-")]
+    return max(found, key=len) if found else name.rsplit("-v", 1)[0]
 
 
 def _safe(name: str) -> str:

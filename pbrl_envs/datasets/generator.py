@@ -32,7 +32,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from pbrl_envs.datasets.export import _safe
+from pbrl_envs.datasets.export import default_dataset_id
 from pbrl_envs.datasets.minari_export import write_minari
 from pbrl_envs.datasets.pairs import pair_arrays
 from pbrl_envs.datasets.policies import make_policy
@@ -129,12 +129,12 @@ def generate(spec: OfflineSpec, out_dir: str | Path) -> Generated:
     starts0, starts1 = draw_pairs(pbrl, spec.num_pairs, np.random.default_rng(pair_seq))
     pbrl.query(starts0, starts1)
 
-    dataset_id = f"pbrl/{_safe(spec.task)}/{_safe(policy.name)}-{_safe(pbrl.teacher_name)}-s{spec.seed}-v0"
     run = dataclasses.replace(
-        run_from_env(env, run=dataset_id),
+        run_from_env(env, run=f"{policy.name}-{pbrl.teacher_name}-s{spec.seed}"),
         info={"policy": policy.name, "seed": spec.seed, "episodes": spec.episodes,
               "action_noise": spec.action_noise, "teacher_seed": str(pbrl.teacher_seed)},
     )  # fmt: skip
+    dataset_id = default_dataset_id(run)  # the rule pbrl-envs export follows too
     arrays = pair_arrays(run, include_truth=spec.include_truth)
     root = out_dir / "minari"
     index = write_minari(
