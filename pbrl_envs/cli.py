@@ -93,10 +93,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             names = [f.name for f in dataclasses.fields(OfflineSpec)]
             made = generate(OfflineSpec(**{name: getattr(args, name) for name in names}), args.out)
+            ties = f", {100 * made.ties:.1f}% ties by the equal teacher (its rule, not corruption)"
             print(
                 f"wrote {made.pairs_path}: {args.num_pairs} pairs over {made.steps} steps, "
-                f"{100 * made.corrupted:.1f}% of the answered labels corrupted; Minari dataset "
-                f"{made.dataset_id} in {made.minari_root} (MINARI_DATASETS_PATH={made.minari_root})"
+                f"{100 * made.corrupted:.1f}% of the answered labels corrupted{ties if made.ties else ''}; "
+                f"Minari dataset {made.dataset_id} in {made.minari_root} "
+                f"(MINARI_DATASETS_PATH={made.minari_root})"
             )
     except (ValueError, FileNotFoundError, ImportError) as error:
         parser.error(str(error))

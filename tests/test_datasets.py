@@ -252,6 +252,25 @@ def test_export_and_generate_name_their_minari_datasets_by_one_rule(tmp_path):
     assert made.dataset_id == f"pbrl/{FAST_TASK}/random-equal0_1_mistake0_2-s0-v0"
 
 
+def test_the_offline_summary_counts_the_equal_teachers_ties_apart_from_corruption(tmp_path, capsys):
+    from pbrl_envs.cli import main
+
+    # The README's block: on Reacher (negative rewards) 139 of the 200 labels are the Equal rule's 0.5.
+    argv = ["generate", "--task", FAST_TASK, "--teacher", "mistake0.3_equal0.1", "--num-pairs", "200",
+            "--episodes", "10", "--seed", "0", "--include-truth", "--out", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    line = capsys.readouterr().out
+    data = load_dataset(tmp_path / "prefs.npz", include_truth=True)
+    ties = (data["labels"] == 0.5) & (data["eval_rational_labels"] != 0.5)
+    wrong = data["eval_corrupted"] & ~ties  # a preference for the lower return: a flip here
+    assert (ties.sum(), wrong.sum()) == (139, 23)
+    assert "11.5% of the answered labels corrupted, 69.5% ties by the equal teacher" in line, line
+    made = generate(OfflineSpec(FAST_TASK, teacher="mistake0.3_equal0.1", num_pairs=200, episodes=10, seed=0),
+                    tmp_path / "again")  # fmt: skip
+    assert (made.corrupted, made.ties) == (0.115, 0.695)
+    assert made.corrupted + made.ties == pytest.approx(data["eval_corrupted"].mean())  # the file's flags
+
+
 def test_the_numpy_snapshot_actor_is_sb3_s_deterministic_action():
     import torch
     from stable_baselines3 import SAC

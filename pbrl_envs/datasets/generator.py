@@ -95,7 +95,11 @@ class Generated:
         minari_root: The folder to set ``MINARI_DATASETS_PATH`` to.
         dataset_id: The Minari dataset's id.
         steps: Transitions in the Minari dataset.
-        corrupted: Fraction of answered labels that differ from the rational ones.
+        corrupted: Fraction of answered labels that differ from the rational ones, the equal teacher's ties
+            left out: a 0.5 the Equal rule gives (returns closer than ``eps_equal * H * |mean step reward|``)
+            is that teacher's answer, not a corruption. ``eval_corrupted`` in the file marks every answered
+            label other than the rational one, those ties included.
+        ties: Fraction of answered labels the equal teacher set to 0.5 (and a mistake could not flip).
     """
 
     pairs_path: Path
@@ -103,6 +107,7 @@ class Generated:
     dataset_id: str
     steps: int
     corrupted: float
+    ties: float
 
 
 def generate(spec: OfflineSpec, out_dir: str | Path) -> Generated:
@@ -146,9 +151,13 @@ def generate(spec: OfflineSpec, out_dir: str | Path) -> Generated:
     log = pbrl.feedback_log()
     answered = ~log.skipped
     env.close()
+
+    def share(flags: np.ndarray) -> float:
+        return float(flags[answered].mean()) if answered.any() else 0.0
+
     return Generated(
         pairs_path=path, minari_root=root, dataset_id=dataset_id, steps=pbrl.num_steps,
-        corrupted=float(log.corrupted[answered].mean()) if answered.any() else 0.0,
+        corrupted=share(log.corrupted & ~log.equal), ties=share(log.equal),
     )  # fmt: skip
 
 
