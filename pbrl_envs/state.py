@@ -15,8 +15,8 @@ from pbrl_envs.atomic import atomic_path
 FORMAT = "pbrl_envs.state/1"
 """Written into every state file; a file of another format is refused."""
 
-_UNREADABLE = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
-"""What ``np.load`` raises for a truncated, empty, pickled or otherwise broken ``.npz``."""
+_DAMAGED = (EOFError, zipfile.BadZipFile, zlib.error)
+"""What ``np.load`` raises for a truncated or damaged ``.npz`` archive, on opening it or on reading a key."""
 
 
 class StateFile:
@@ -39,19 +39,7 @@ class StateFile:
             ValueError: The file is not a state file (truncated, empty, a ``.npy``, not a zip, another
                 format); the message names the file.
         """
-        try:
-            loaded = np.load(path, allow_pickle=False)
-        except FileNotFoundError:
-            raise
-        except _UNREADABLE as error:
-            raise ValueError(f"{path} is not a pbrl_envs state file ({_reason(error)})") from None
-        if not isinstance(loaded, np.lib.npyio.NpzFile):
-            raise ValueError(f"{path} is not a pbrl_envs state file (a .npy array, not an .npz archive)")
-        try:
-            with loaded as data:
-                flat = {key: data[key] for key in data.files}
-        except _UNREADABLE as error:
-            raise ValueError(f"{path} is not a pbrl_envs state file ({_reason(error)})") from None
+        flat = read_npz(path, "a pbrl_envs state file")
         found = str(flat.pop("format", ""))
         if found != FORMAT:
             raise ValueError(f"{path} is not a pbrl_envs state file (format {found!r}, expected {FORMAT!r})")
@@ -65,12 +53,52 @@ class StateFile:
         return nested
 
 
-def _reason(error: BaseException) -> str:
-    if isinstance(error, EOFError):
-        return "the file is empty or truncated"
-    if isinstance(error, zipfile.BadZipFile | zlib.error):
-        return f"a truncated or damaged .npz archive: {error}"
-    return f"{type(error).__name__}: {error}"
+def read_npz(path: str | os.PathLike[str], what: str) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` archive at ``path``, read without pickle.
+
+    The state files and the preference datasets (:func:`pbrl_envs.datasets.load_dataset`) are read with
+    it, so that a damaged or foreign file is one line, ``{path} is not {what} ({reason})``, whatever NumPy
+    raises for it (a ``BadZipFile``, an ``EOFError``, "pickled (object) data" for a text file...).
+
+    Raises:
+        FileNotFoundError: There is no file at ``path``.
+        ValueError: The file is not an ``.npz`` archive NumPy reads without pickle: empty, a ``.npy``
+            array, not a zip archive, truncated or damaged, or holding an object array.
+    """
+
+    def refused(reason: str) -> ValueError:
+        return ValueError(f"{path} is not {what} ({reason})")
+
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(8)
+    except FileNotFoundError:
+        raise
+    except OSError as error:  # a directory, no permission...
+        raise refused(f"{type(error).__name__}: {error.strerror or error}") from None
+    if not head:
+        raise refused("the file is empty")
+    if head.startswith(b"\x93NUMPY"):
+        raise refused("a .npy array, not an .npz archive")
+    if not head.startswith((b"PK\x03\x04", b"PK\x05\x06")):  # what np.load takes for a zip archive
+        raise refused(f"not an .npz archive: it begins {head!r}")
+    arrays: dict[str, np.ndarray] = {}
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for key in data.files:
+                try:
+                    value = data[key]
+                except ValueError as error:  # _DAMAGED is not a ValueError
+                    if "Object arrays cannot be loaded" in str(error):
+                        raise refused(f"key {key!r} holds Python objects, which only pickle reads") from None
+                    raise refused(f"key {key!r} is not a NumPy array: {error}") from None
+                if not isinstance(value, np.ndarray):  # a zip member that is no .npy file
+                    raise refused(f"its member {key!r} is not a NumPy array")
+                arrays[key] = value
+    except _DAMAGED as error:
+        reason = "cut short" if isinstance(error, EOFError) else str(error)
+        raise refused(f"a truncated or damaged .npz archive: {reason}") from None
+    return arrays
 
 
 def _flatten(state: Mapping[str, Any], prefix: str, out: dict[str, np.ndarray]) -> None:

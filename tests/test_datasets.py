@@ -168,7 +168,7 @@ BAD = {
     ),
     "minari partial": (lambda d: d.pop("offset1"), "key 'offset1' is missing"),
     "minari index": (lambda d: d["offset0"].__setitem__(0, -1), "key 'offset0' must be >= 0"),
-    "format": (lambda d: d.update(format=np.asarray("other/1")), "key 'format' is 'other/1'"),
+    "format": (lambda d: d.update(format=np.asarray("other/1")), "'other/1', expected 'pbrl_envs.prefer"),
     "labelled": (lambda d: d["labelled"].__setitem__(0, False), "key 'labelled' is False"),
 }
 
@@ -184,6 +184,59 @@ def test_load_dataset_refuses_a_bad_file_naming_the_key(case, tmp_path):
     with pytest.raises(ValueError, match=message):  # the writer refuses it too, and writes nothing
         write_dataset(tmp_path / "never.npz", data)
     assert not (tmp_path / "never.npz").exists()
+
+
+def _rewrite(path: pathlib.Path, **changes) -> None:
+    with np.load(path) as data:
+        arrays = {**{k: data[k] for k in data.files}, **changes}
+    np.savez(path, **arrays)
+
+
+DAMAGED = {
+    "truncated": (lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
+                  "a truncated or damaged .npz archive: File is not a zip file"),
+    "tail cut": (lambda p: p.write_bytes(p.read_bytes()[:-40]), "a truncated or damaged .npz archive"),
+    "empty": (lambda p: p.write_bytes(b""), "the file is empty"),
+    "text": (lambda p: p.write_text("start0,start1,label\n0,25,1\n"),
+             "not an .npz archive: it begins b'start0,s'"),
+    "npy": (lambda p: np.save(open(p, "wb"), np.arange(3)), "a .npy array, not an .npz archive"),
+    "objects": (lambda p: _rewrite(p, run=np.array([{"run": 1}] * 4, dtype=object)),
+                "key 'run' holds Python objects, which only pickle reads"),
+    "a state file": (lambda p: StateFile.write(p, {"num_steps": 3}),
+                     "format 'pbrl_envs.state/1', expected 'pbrl_envs.preferences/2'"),
+    "another npz": (lambda p: np.savez(p, rewards=np.zeros(3)), "no key 'format'; its keys: rewards"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", list(DAMAGED))
+def test_a_damaged_or_foreign_file_is_one_line_naming_it(case, tmp_path):
+    path = write_dataset(tmp_path / "prefs.npz", _valid_arrays(tmp_path))
+    damage, reason = DAMAGED[case]
+    damage(path)
+    with pytest.raises(ValueError) as error:
+        load_dataset(path)
+    text = str(error.value)  # a cut archive's reason goes on with zipfile's own words
+    assert text.startswith(f"{path} is not a pbrl_envs preference file ({reason}") and "\n" not in text, text
+
+
+@pytest.mark.parametrize(
+    ("key", "cut", "message"),
+    [
+        ("observations0", np.s_[:3],
+         "key 'observations0' has 3 pairs (shape (3, 25, 10)), the other keys have 4"),
+        ("observations0", np.s_[:, :20], "key 'observations0' has 20 steps a segment (shape (4, 20, 10))"),
+        ("labels", np.s_[:3], "key 'labels' has 3 pairs (shape (3,)), the other keys have 4"),
+        ("observations1", np.s_[..., :9], "key 'observations1' has 9 observation entries (shape (4, 25, 9)), "
+         "key 'observations0' has 10"),
+    ],
+)  # fmt: skip
+def test_a_key_of_the_wrong_size_is_the_one_named(key, cut, message, tmp_path):
+    path = write_dataset(tmp_path / "prefs.npz", _valid_arrays(tmp_path))
+    with np.load(path) as data:
+        _rewrite(path, **{key: data[key][cut]})
+    with pytest.raises(ValueError) as error:
+        load_dataset(path)
+    assert str(error.value).startswith(f"{path}: {message}"), str(error.value)
 
 
 def test_every_key_of_the_format_is_written_by_the_env_export(tmp_path):

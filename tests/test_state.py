@@ -264,10 +264,10 @@ def _tail_cut(path):
 @pytest.mark.parametrize(
     ("damage", "reason"),
     [
-        (lambda p: p.write_bytes(b""), "empty or truncated"),
+        (lambda p: p.write_bytes(b""), "the file is empty"),
         (_truncated, "truncated or damaged .npz archive"),
         (_tail_cut, "truncated or damaged .npz archive"),
-        (lambda p: p.write_text("teacher state, honest"), "ValueError"),
+        (lambda p: p.write_text("teacher state, honest"), "not an .npz archive: it begins b'teacher '"),
         (lambda p: np.save(open(p, "wb"), np.arange(3)), "a .npy array, not an .npz archive"),
         (lambda p: np.savez(p, format=np.asarray("other/1")), "format 'other/1'"),
     ],

@@ -74,6 +74,7 @@ from typing import Any
 import numpy as np
 
 from pbrl_envs.atomic import atomic_path
+from pbrl_envs.state import read_npz
 
 FORMAT = "pbrl_envs.preferences/2"
 """Written into every file."""
@@ -158,9 +159,9 @@ def validate(arrays: Mapping[str, Any], source: str = "the dataset") -> dict[str
         raise ValueError(f"{source}: key {absent!r} is missing (the Minari index keys come all together)")
     if str(data["format"]) != FORMAT:
         raise ValueError(f"{source}: key 'format' is {str(data['format'])!r}, expected {FORMAT!r}")
-    sizes: dict[str, int] = {}
-    for name, array in data.items():
-        key = BY_NAME[name]
+    present = [key for key in KEYS if key.name in data]
+    for key in present:
+        name, array = key.name, data[key.name]
         if not _dtype_matches(array.dtype, key.dtype):
             raise ValueError(f"{source}: key {name!r} has dtype {array.dtype}, the format needs {key.dtype}")
         if array.ndim != len(key.shape):
@@ -168,17 +169,34 @@ def validate(arrays: Mapping[str, Any], source: str = "the dataset") -> dict[str
                 f"{source}: key {name!r} has shape {array.shape}, the format needs "
                 f"({', '.join(key.shape)}{',' if len(key.shape) == 1 else ''})"
             )
-        for dim, size in zip(key.shape, array.shape, strict=True):
-            expected = sizes.setdefault(dim, size)
-            if size != expected:
-                what = {"N": "pairs", "H": "steps a segment", "obs": "observation entries",
-                        "act": "action entries"}[dim]  # fmt: skip
-                raise ValueError(
-                    f"{source}: key {name!r} has {size} {what} (shape {array.shape}), the keys before it "
-                    f"have {expected}"
-                )
+    _check_sizes(data, present, source)
     _check_values(data, source)
     return data
+
+
+_DIMENSIONS = {"N": "pairs", "H": "steps a segment", "obs": "observation entries", "act": "action entries"}
+
+
+def _check_sizes(data: dict[str, np.ndarray], present: list[Key], source: str) -> None:
+    """Each dimension's size, the same in every key; the key that differs from the most keys is named.
+
+    So a shortened ``observations0`` is blamed, not the ``actions0`` after it. Where as many keys have one
+    size as the other (``obs``: the two observation keys), the message names both.
+    """
+    for dim, what in _DIMENSIONS.items():
+        sizes = {key.name: data[key.name].shape[key.shape.index(dim)] for key in present if dim in key.shape}
+        counts: dict[int, int] = {}
+        for size in sizes.values():
+            counts[size] = counts.get(size, 0) + 1
+        if len(counts) < 2:
+            continue
+        expected = max(counts, key=lambda size: counts[size])  # the first such size on a tie: KEYS order
+        name = next(name for name, size in sizes.items() if size != expected)
+        agreeing = [other for other, size in sizes.items() if size == expected]
+        others = "the other keys have" if len(agreeing) > 1 else f"key {agreeing[0]!r} has"
+        raise ValueError(
+            f"{source}: key {name!r} has {sizes[name]} {what} (shape {data[name].shape}), {others} {expected}"
+        )
 
 
 def _check_values(data: dict[str, np.ndarray], source: str) -> None:
@@ -225,14 +243,20 @@ def load_dataset(path: str | Path, *, include_truth: bool = False) -> dict[str, 
             when the file has them. Off by default, so that a learner does not see them by accident.
 
     Raises:
-        ValueError: The file does not fit the format; the message names the key.
+        FileNotFoundError: There is no file at ``path``.
+        ValueError: One line naming the file: it is not a preference file (empty, truncated, a ``.npy``,
+            not an ``.npz``, pickled objects, another format: as :meth:`pbrl_envs.PbRLEnv.load_state`
+            says of state files), or it does not fit the format, naming the key.
     """
-    with np.load(path, allow_pickle=False) as handle:
-        data = {key: handle[key] for key in handle.files}
+    data = read_npz(path, "a pbrl_envs preference file")
     if str(data.get("format", "")) == LEGACY_FORMAT:
         data = _upgrade_legacy(data)
+    refused = f"{path} is not a pbrl_envs preference file"
     if "format" not in data:
-        raise ValueError(f"{path}: key 'format' is missing: not a pbrl_envs preference file")
+        keys = ", ".join(sorted(data)[:5]) + (", ..." if len(data) > 5 else "")
+        raise ValueError(f"{refused} (no key 'format'; its keys: {keys or 'none'})")
+    if data["format"].ndim != 0 or str(data["format"]) != FORMAT:
+        raise ValueError(f"{refused} (format {str(data['format'])!r}, expected {FORMAT!r})")
     data = validate(data, str(path))
     if not include_truth:
         for name in TRUTH_KEYS:
