@@ -102,7 +102,8 @@ def _parser() -> argparse.ArgumentParser:
     commands.add_parser("list", help="the registered algorithms")
     reward = commands.add_parser("reward", add_help=False, help="the reward-learning track: run, status, "
                                  "report, list (pbrl-bench reward --help)")  # fmt: skip
-    reward.add_argument("arguments", nargs=argparse.REMAINDER)
+    reward.add_argument("arguments", nargs=argparse.REMAINDER,
+                        help="the track's command and its options (pbrl-bench reward --help)")
     return parser
 
 
@@ -263,4 +264,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from pbrl_envs.extras import run_console_script
+
+    sys.exit(run_console_script("pbrl-bench", main))
