@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from pbrl_envs import __version__
+from pbrl_envs.extras import MissingExtra, run_console_script
 
 
 def _field_help() -> dict[str, str]:
@@ -100,10 +101,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"Minari dataset {made.dataset_id} in {made.minari_root} "
                 f"(MINARI_DATASETS_PATH={made.minari_root})"
             )
+    except MissingExtra:
+        raise  # one line, by the console script (pbrl_envs.extras.run_console_script)
     except (ValueError, FileNotFoundError, ImportError) as error:
         parser.error(str(error))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_console_script("pbrl-envs", main))

@@ -1,8 +1,15 @@
 """The optional parts of the package, and the error that names the extra to install when one is missing.
 
 ``pip install pbrl-envs`` installs the env family with NumPy and Gymnasium only. Each simulator suite, the
-agent, the labelling app, the benchmark runner's figures, Gymnasium's video recorder and the Minari export
-are extras (``pip install 'pbrl-envs[dmc,agent]'``); :data:`EXTRAS` maps each to the modules it brings.
+agent, the labelling app, the benchmark runner's figures, Gymnasium's video recorder, the Minari export and
+the runner's Ray backend are extras (``pip install 'pbrl-envs[dmc,agent]'``); :data:`EXTRAS` maps each to
+the modules it brings.
+
+Whatever uses an extra checks for it first (:func:`require`, :func:`needs`), on import (``rime_agent``,
+``pbrl_envs.wrappers.LearnedRewardVecEnv``, the labelling server) or on use (``gym.make`` of a task, a
+figure, an export), and raises :class:`MissingExtra`, one line naming the extra and its ``pip install``.
+The console scripts run their CLI through :func:`run_console_script`, which prints that line alone
+(``rime-train: error: ...``, exit status 2), with no traceback.
 
 Example:
     >>> from pbrl_envs.extras import EXTRAS, MissingExtra, require
@@ -17,8 +24,10 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import importlib
 import importlib.util
-from collections.abc import Iterable, Iterator
+import sys
+from collections.abc import Callable, Iterable, Iterator
 
 import gymnasium as gym
 
@@ -32,6 +41,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "bench": ("matplotlib", "tqdm"),
     "video": ("moviepy",),
     "minari": ("minari", "h5py"),
+    "ray": ("ray",),
 }
 """Each extra of ``pyproject.toml`` and the top-level modules that show it is installed."""
 
@@ -100,3 +110,20 @@ def needs(extra: str, what: str) -> Iterator[None]:
         raise MissingExtra(extra, what, error.name or str(error)) from error
     except gym.error.DependencyNotInstalled as error:
         raise MissingExtra(extra, what, str(error)) from error
+
+
+def run_console_script(prog: str, main: str | Callable[[], int]) -> int:
+    """Run a CLI's ``main`` (``"module:function"``, imported here, or the function) as the script ``prog``.
+
+    A :class:`MissingExtra` raised while importing or running it is printed as one line,
+    ``{prog}: error: {message}``, and the exit status is 2: importing ``rime_agent.cli`` without the
+    ``[agent]`` extra fails before its ``main`` could catch anything, so the catch is here, outside it.
+    """
+    try:
+        if isinstance(main, str):
+            module, _, name = main.partition(":")
+            main = getattr(importlib.import_module(module), name)
+        return main()
+    except MissingExtra as error:
+        print(f"{prog}: error: {error}", file=sys.stderr)
+        return 2

@@ -88,6 +88,82 @@ def test_rime_agent_without_the_agent_extra_names_it():
         assert repr(hidden[0]) in last
 
 
+def script(function: str, argv: list[str]) -> str:
+    """Code that runs ``pbrl_envs.scripts.function`` (a console script as pip installs it) on ``argv``."""
+    argv = [function.replace("_", "-"), *argv]
+    return f"import sys; sys.argv = {argv!r}; from pbrl_envs import scripts; sys.exit(scripts.{function}())"
+
+
+def sweep_to_report(tmp: pathlib.Path) -> pathlib.Path:
+    """A copy of a committed sweep's definition and records (a report of it draws figures)."""
+    source = ROOT / "benchmarks/results/sweep_metaworld_sac_ceiling_cpu"
+    for path in [source / "sweep.json", *source.glob("cells/*/record.json")]:
+        (tmp / path.relative_to(source)).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / path.relative_to(source)).write_bytes(path.read_bytes())
+    return tmp
+
+
+RUN = "run --envs PbRL/Reacher-oracle-v0 --seeds 0 --out {tmp}/out --quiet"
+REWARD_RUN = "reward run --learners pebble --tasks Reacher --teachers oracle --seeds 0 --out {tmp}/out"
+GENERATE = "generate --num-pairs 5 --episodes 1 --out {tmp}/gen"
+
+
+@pytest.mark.parametrize(
+    ("hidden", "function", "argv", "extra"),
+    [
+        ("torch", "rime_train", "--version", "agent"),
+        ("stable_baselines3", "rime_train", "--env PbRL/Reacher-oracle-v0", "agent"),
+        ("dm_control", "rime_train", "--env PbRL/Walker-walk-oracle-v0 --run-dir {tmp}/run", "dmc"),
+        ("torch", "pbrl_bench", f"{RUN} --algos rime", "agent"),
+        ("torch", "pbrl_bench", REWARD_RUN, "agent"),
+        ("ray", "pbrl_bench", f"{RUN} --algos sac --backend ray", "ray"),
+        ("matplotlib", "pbrl_bench", "report {report}", "bench"),
+        ("uvicorn", "pbrl_label", "serve --dir {tmp}/labels", "human"),
+        ("starlette", "pbrl_label", "serve --dir {tmp}/labels", "human"),
+        ("minari", "pbrl_envs", f"{GENERATE} --task Reacher", "minari"),
+        ("dm_control", "pbrl_envs", f"{GENERATE} --task Walker-walk", "dmc"),
+    ],
+)
+def test_a_console_script_without_an_extra_says_so_in_one_line(hidden, function, argv, extra, tmp_path):
+    report = sweep_to_report(tmp_path / "report") if "{report}" in argv else ""
+    result = run_hidden([hidden], script(function, argv.format(tmp=tmp_path, report=report).split()))
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    named = f"needs the [{extra}] extra: pip install 'pbrl-envs[{extra}]' (missing module {hidden!r})"
+    assert lines[0].startswith(f"{function.replace('_', '-')}: error: ") and named in lines[0], lines[0]
+
+
+HUMAN_ENV = "import gymnasium as gym, pbrl_envs; gym.make('PbRL/Reacher-human-v0', human={'label_dir': 'T'})"
+
+
+@pytest.mark.parametrize(
+    ("hidden", "code", "extra"),
+    [
+        ("stable_baselines3", "from pbrl_envs.wrappers import LearnedRewardVecEnv", "agent"),
+        ("torch", "import pbrl_envs.wrappers.vec_reward", "agent"),
+        ("torch", "import pbrl_envs.benchmark.sac", "agent"),
+        ("starlette", "import pbrl_envs.human.app", "human"),
+        ("uvicorn", "import pbrl_envs.human.server", "human"),
+        ("PIL", HUMAN_ENV, "human"),
+    ],
+)
+def test_an_import_or_make_without_an_extra_raises_missing_extra_naming_it(hidden, code, extra, tmp_path):
+    result = run_hidden([hidden], code.replace("'T'", repr(str(tmp_path / "labels"))))
+    last = result.stderr.strip().splitlines()[-1]
+    assert result.returncode == 1 and last.startswith("pbrl_envs.extras.MissingExtra: "), result.stderr
+    assert f"needs the [{extra}] extra: pip install 'pbrl-envs[{extra}]' (missing module {hidden!r})" in last
+
+
+def test_the_console_scripts_are_the_ones_that_name_a_missing_extra():
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert scripts == {name: f"pbrl_envs.scripts:{name.replace('-', '_')}" for name in scripts}
+    assert set(scripts) == {"pbrl-envs", "rime-train", "pbrl-bench", "pbrl-label"}
+
+
 def test_importing_pbrl_envs_needs_no_extra():
     hidden = ["mujoco", "dm_control", "metaworld", "gymnasium_robotics", "torch", "matplotlib", "PIL", "tqdm"]
     result = run_hidden(
@@ -118,7 +194,7 @@ def test_the_extras_and_their_modules_agree_with_pyproject():
     assert set(EXTRAS) <= set(optional)
     assert set(SUITE_EXTRAS.values()) <= set(EXTRAS)
     everything = optional["all"][0]
-    for extra in EXTRAS:
+    for extra in set(EXTRAS) - {"ray"}:  # [all] is every extra but [ray], which only a cluster needs
         assert extra in everything, f"[all] lacks [{extra}]"
     core = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     assert [d.split(">")[0] for d in core] == ["numpy", "gymnasium"]
@@ -201,9 +277,38 @@ def test_env_only_install(tmp_path):
     assert "DMC: task Walker-walk (a dm_control task) needs the [dmc] extra" in core.stdout
     assert "AGENT: rime_agent needs the [agent] extra: pip install 'pbrl-envs[agent]'" in core.stdout
     assert "REACHER" not in core.stdout
+    # The console scripts pip wrote: one line naming the extra, no traceback.
+    bin_dir, report = python.parent, sweep_to_report(tmp_path / "report")
+    generate = ["pbrl-envs", *GENERATE.format(tmp=tmp_path).split(), "--task", "Reacher"]
+    for argv, extra in [
+        (["rime-train", "--version"], "agent"),
+        (["pbrl-label", "serve", "--dir", str(tmp_path / "labels")], "human"),
+        (["pbrl-bench", "report", str(report)], "bench"),
+        (generate, "mujoco"),
+    ]:
+        line = one_line(bin_dir, argv, tmp_path)
+        assert f"needs the [{extra}] extra: pip install 'pbrl-envs[{extra}]'" in line, line
+    vec = subprocess.run([str(python), "-c", "from pbrl_envs.wrappers import LearnedRewardVecEnv"],
+                         capture_output=True, text=True, timeout=120, cwd=tmp_path)  # fmt: skip
+    assert "pbrl_envs.wrappers.LearnedRewardVecEnv needs the [agent] extra" in vec.stderr.splitlines()[-1]
 
     subprocess.run([*pip, "-e", f"{ROOT}[mujoco]"], check=True, capture_output=True, text=True, timeout=600)
     with_mujoco = subprocess.run(run, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
     assert with_mujoco.returncode == 0, with_mujoco.stderr
     assert "REACHER: float32 2 998" in with_mujoco.stdout
     assert "DMC: task Walker-walk" in with_mujoco.stdout
+    line = one_line(bin_dir, generate, tmp_path)
+    assert "needs the [minari] extra: pip install 'pbrl-envs[minari]'" in line, line
+
+
+def one_line(bin_dir: pathlib.Path, argv: list[str], cwd: pathlib.Path) -> str:
+    """The one line a console script of ``bin_dir`` prints to stderr, exiting with status 2."""
+    result = subprocess.run(
+        [str(bin_dir / argv[0]), *argv[1:]], capture_output=True, text=True, timeout=300, cwd=cwd,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )  # fmt: skip
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith(f"{argv[0]}: error: "), (
+        argv, result.stderr,
+    )  # fmt: skip
+    return lines[0]

@@ -32,6 +32,7 @@ from types import ModuleType
 from typing import Any
 
 from pbrl_envs.benchmark.algorithm import AlgorithmFactory
+from pbrl_envs.extras import MissingExtra
 
 ENTRY_POINT_GROUP = "pbrl_envs.algorithms"
 
@@ -98,6 +99,7 @@ def load_entry(name: str, group: str, kind: str, root: str | Path | None = None)
 
     Raises:
         ValueError: If ``name`` is none of the three, cannot be imported or is not callable (one line).
+        pbrl_envs.extras.MissingExtra: Its module needs an extra that is not installed (named).
     """
     names = registered(group)
     target = names.get(name, name)
@@ -110,6 +112,8 @@ def load_entry(name: str, group: str, kind: str, root: str | Path | None = None)
             module = _import_file(Path(root or ".") / module_name)
         else:
             module = importlib.import_module(module_name)
+    except MissingExtra as error:  # not a broken module: the extra to install, named
+        raise MissingExtra(error.extra, f"{kind} {name!r}", error.missing) from None
     except (Exception, SystemExit) as error:  # noqa: BLE001  (a user's module may raise anything on import)
         raise ValueError(
             f"{kind} {name!r}: cannot import module {module_name!r}: {_import_failure(error)}"

@@ -26,9 +26,15 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
 
-from pbrl_envs.benchmark.algorithm import AlgorithmConfig
+from pbrl_envs.extras import require
+
+# Before torch is imported, so that pbrl-bench list and run name the extra.
+require("agent", ("torch", "stable_baselines3"), "pbrl-bench's sac algorithm")
+
+import torch  # noqa: E402
+
+from pbrl_envs.benchmark.algorithm import AlgorithmConfig  # noqa: E402
 
 
 @dataclass(frozen=True)

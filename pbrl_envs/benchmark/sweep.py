@@ -444,10 +444,8 @@ def _run_ray(
     gpus: float,
     worker: Worker = run_cell_safely,
 ) -> Iterable[tuple[Cell, Mapping[str, Any]]]:
-    try:
-        import ray
-    except ImportError as error:
-        raise RuntimeError("the ray backend needs Ray: pip install 'pbrl-envs[ray]'") from error
+    require("ray", None, "pbrl-bench run --backend ray")
+    import ray
     started_here = not ray.is_initialized()
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)

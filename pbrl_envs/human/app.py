@@ -35,13 +35,18 @@ from importlib import resources
 from typing import Any
 from urllib.parse import parse_qs
 
-import anyio
-from starlette.requests import ClientDisconnect, Request
-from starlette.responses import Response
-from starlette.types import Receive, Scope, Send
+from pbrl_envs.extras import require
 
-from pbrl_envs.human.encode import media_type
-from pbrl_envs.human.store import LABEL_VALUES, LabelStore, PairLeased
+# Before Starlette is imported, so that its absence names the extra.
+require("human", ("starlette", "anyio"), "the labelling app (pbrl_envs.human.app)")
+
+import anyio  # noqa: E402
+from starlette.requests import ClientDisconnect, Request  # noqa: E402
+from starlette.responses import Response  # noqa: E402
+from starlette.types import Receive, Scope, Send  # noqa: E402
+
+from pbrl_envs.human.encode import media_type  # noqa: E402
+from pbrl_envs.human.store import LABEL_VALUES, LabelStore, PairLeased  # noqa: E402
 
 MAX_BODY_BYTES = 4096
 """The largest ``POST /api/label`` body accepted; a larger one is answered 413."""

@@ -84,4 +84,6 @@ def _print_status(store: LabelStore) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from pbrl_envs.extras import run_console_script
+
+    sys.exit(run_console_script("pbrl-label", main))

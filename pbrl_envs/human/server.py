@@ -33,11 +33,16 @@ from collections.abc import Callable
 from http import HTTPStatus
 from pathlib import Path
 
-import uvicorn
-from starlette.middleware.errors import ServerErrorMiddleware
-from uvicorn.protocols.http.h11_impl import H11Protocol
+from pbrl_envs.extras import require
 
-from pbrl_envs.human.app import (
+# Before uvicorn and Starlette are imported, so that their absence names the extra.
+require("human", ("starlette", "uvicorn"), "pbrl-label serve (pbrl_envs.human.server)")
+
+import uvicorn  # noqa: E402
+from starlette.middleware.errors import ServerErrorMiddleware  # noqa: E402
+from uvicorn.protocols.http.h11_impl import H11Protocol  # noqa: E402
+
+from pbrl_envs.human.app import (  # noqa: E402
     CONTENT_SECURITY_POLICY,
     MAX_BODY_BYTES,
     SECURITY_HEADERS,
@@ -46,7 +51,7 @@ from pbrl_envs.human.app import (
     ServerLimits,
     internal_error,
 )
-from pbrl_envs.human.store import LEASE_SECONDS, LabelStore
+from pbrl_envs.human.store import LEASE_SECONDS, LabelStore  # noqa: E402
 
 __all__ = [
     "CONTENT_SECURITY_POLICY", "MAX_BODY_BYTES", "SECURITY_HEADERS", "LabelServer", "ServerLimits",

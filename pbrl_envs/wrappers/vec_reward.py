@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from pbrl_envs.wrappers.reward import RewardFunction, batch_rewards
+from pbrl_envs.extras import require
+
+# Before stable-baselines3 (and torch, which it imports) is imported, so that a missing one names the extra.
+require("agent", ("stable_baselines3", "torch"), "pbrl_envs.wrappers.LearnedRewardVecEnv")
+
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper  # noqa: E402
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn  # noqa: E402
+
+from pbrl_envs.wrappers.reward import RewardFunction, batch_rewards  # noqa: E402
 
 
 class LearnedRewardVecEnv(VecEnvWrapper):
