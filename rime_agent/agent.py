@@ -13,6 +13,10 @@ The loop of :meth:`RIME.learn`, one env step at a time::
         (pre-training: on the k-NN entropy reward; RIME also warm-starts r_hat on it)
     evaluate / log / checkpoint (at episode ends) on schedule
 
+The feedback session is :mod:`rime_agent.feedback_session`'s, RUNE's and MRN's steps are
+:mod:`rime_agent.online_baselines`', and the schedule and the run's files :mod:`rime_agent.run_schedule`'s
+(with the checkpoints of :mod:`rime_agent.persistence`): each is handed the agent and never imports it.
+
 Example:
     >>> from rime_agent import RIME, RIMEConfig
     >>> cfg = RIMEConfig.preset("smoke").override({"run.progress_bar": False, "run.total_steps": 600,
@@ -26,9 +30,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -42,21 +44,19 @@ from tqdm.auto import tqdm
 
 from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig
 from pbrl_envs.progress import bar_wanted
-from rime_agent.baselines import mrn, rune
 from rime_agent.baselines.surf import SURF, UnlabelledPairs
 from rime_agent.config import RIMEConfig
-from rime_agent.denoise import training_labels
-from rime_agent.diagnostics import session_diagnostics
+from rime_agent.feedback_session import run_session
 from rime_agent.intrinsic import StateEntropyReward
-from rime_agent.persistence import load_checkpoint, load_model_file, save_checkpoint, save_model_file
+from rime_agent.online_baselines import baseline_steps, mrn_update
+from rime_agent.persistence import load_checkpoint, load_model_file, save_model_file
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
-from rime_agent.progress import evaluation_line, session_line
-from rime_agent.queries import choose, draw_pairs, segment_starts
 from rime_agent.reward_training import build_reward_learner
 from rime_agent.run_dir import RunDir, latest_checkpoint, set_aside_outputs
+from rime_agent.run_schedule import diagnostics, finish, on_schedule, open_run
 from rime_agent.sac import act, make_sac, reset_critic
-from rime_agent.timing import Timers, time_parts
+from rime_agent.timing import Timers
 from rime_agent.warm_start import WarmStart
 
 
@@ -195,7 +195,7 @@ class RIME:
     def learn(self, total_steps: int | None = None) -> RIME:
         """Train until ``total_steps`` (default: ``config.run.total_steps``) env steps; returns ``self``."""
         total = total_steps if total_steps is not None else self.config.run.total_steps
-        run = self._open_run()
+        run = open_run(self)
         self.wall = (time.time(), self.step)
         show = bar_wanted(self.config.run.progress_bar)
         bar = tqdm(total=total, initial=self.step, disable=not show, desc=self.config.algo, unit="step")
@@ -207,10 +207,10 @@ class RIME:
                 self._feedback_session()
             if self.step > self.seed_steps:
                 self._update()
-            self._on_schedule(run)
+            on_schedule(self, run)
             bar.update(1)
         bar.close()
-        self._finish(run)
+        finish(self, run)
         return self
 
     def config_dict(self) -> dict[str, Any]:
@@ -223,9 +223,7 @@ class RIME:
         ``sessions``: the rows of ``sessions.csv`` (denoising diagnostics), as numbers where they are;
         ``seconds``: where the run's time went (:func:`rime_agent.timing.time_parts`, eval, checkpoints).
         """
-        rows = self.run.sessions.rows() if self.run is not None else []
-        sessions = [{k: _number(v) for k, v in row.items()} for row in rows]
-        return {"sessions": sessions, "seconds": _seconds(self.timers.state_dict())}
+        return diagnostics(self)
 
     def save(self, path: str | Path) -> None:
         """Save the trained agent (config, policy, critics, reward model) to one file for :meth:`load`."""
@@ -347,7 +345,7 @@ class RIME:
 
     def _update(self) -> None:
         if self.step > self.pretrain_end:
-            self._baseline_steps()
+            baseline_steps(self)
         # The step that ends pre-training takes the official update_after_reset's steps (after session 1).
         steps = self.config.pretrain.updates_after_pretraining if self.step == self.pretrain_end else 1
         with self.timers("sac_update"):
@@ -358,116 +356,16 @@ class RIME:
             self.recent["train/warm_start_loss"].append(loss)
         self.warm_batch = None
 
-    def _baseline_steps(self) -> None:
-        """RUNE's bonus weight for this step, and MRN's bi-level update when one is due."""
-        cfg = self.config
-        if cfg.rune.enabled:
-            self.buffer.bonus_weight = rune.bonus_weight(self.step, cfg.rune.beta_init, cfg.rune.decay)
-        asking = self.feedback_asked < cfg.feedback.total or not cfg.mrn.while_feedback
-        if cfg.mrn.enabled and self.step % cfg.mrn.every == 0 and len(self.data) and asking:
-            with self.timers("mrn"):
-                self.recent.setdefault("train/mrn_outer_loss", []).append(self._bilevel_update())
-            with self.timers("relabel"):
-                self.buffer.relabel()
-
     def _bilevel_update(self) -> float:
-        """MRN's update on the newest labelled pairs (with the discriminator: its trusted, flipped labels)."""
-        newest = np.arange(max(0, len(self.data) - self.config.mrn.outer_batch), len(self.data))
-        labels = torch.as_tensor(self.data.labels[newest])
-        if self.last_training is not None and self.trainer.discriminator.active:
-            used, flipped = (torch.as_tensor(mask[newest]) for mask in self.last_training)
-            newest, labels = newest[used.numpy()], training_labels(labels, flipped)[used]
-        if len(newest) == 0:
-            return math.nan
-        first = tuple(torch.as_tensor(a[newest, 0], device=self.device) for a in self.data.pairs)
-        return mrn.bilevel_update(
-            self.model, self.reward_model, self.trainer.optimizer,
-            self.buffer.sample(self.config.sac.batch_size), first,  # type: ignore[arg-type]
-            labels.to(self.device), self.config.mrn.outer_weight,
-        )  # fmt: skip
+        """MRN's bi-level update now (:func:`rime_agent.online_baselines.mrn_update`)."""
+        return mrn_update(self)
 
     # ----------------------------------------------------------------------------- feedback
     def _feedback_session(self) -> None:
-        cfg = self.config.feedback
-        self.next_session = self.step + cfg.every
-        count = min(cfg.per_session, cfg.total - self.feedback_asked, self.pbrl.feedback_left)
-        with self.timers("queries"):
-            rows, step_ids, episodes = self.buffer.chronological()
-            margin, length = self.window
-            starts = segment_starts(step_ids, episodes, length, self.pbrl.oldest_step_id, cfg.recent_episodes)
-            sampling = "uniform" if self.sessions == 0 and cfg.first_session_uniform else cfg.sampling
-            factor = 1 if sampling == "uniform" else cfg.candidate_factor
-            p0, p1 = draw_pairs(starts, count * factor, self.query_rng)
-            if len(p0) == 0:
-                return
-            segments = self._segments(rows, p0) + self._segments(rows, p1)
-            logits = None if sampling == "uniform" else self.reward_model.pair_logits(segments)
-            pick = choose(sampling, logits, min(count, len(p0))).numpy()  # draw_pairs drops repeats
-            feedback = self.pbrl.query(step_ids[p0[pick] + margin], step_ids[p1[pick] + margin])
-            if self.surf is not None:
-                unlabelled = count * self.config.surf.unlabelled_ratio
-                self.surf.pool.add(*draw_pairs(starts, unlabelled, self.query_rng))
-        self.feedback_asked += len(feedback)
-        self.data.add(*(s[pick] for s in segments), feedback.labels, feedback.query_ids, feedback.starts0,
-                      feedback.starts1)  # fmt: skip
-        with self.timers("reward_training") as reward_seconds:
-            stats = self.trainer.train_session(self.data)
-        self.last_training = (stats.used, stats.flipped)
-        with self.timers("relabel") as relabel_seconds:
-            self.buffer.relabel()
-        self.sessions += 1
-        probs = torch.sigmoid(self.reward_model.pair_logits(self.data.pairs)).mean(dim=0).numpy()
-        row = {
-            "session": self.sessions, "step": self.step, "asked": len(feedback), "sampling": sampling,
-            "skipped": int(np.isnan(feedback.labels).sum()), "labels": len(self.data), "epochs": stats.epochs,
-            "loss": stats.loss, "adt_drop": stats.drop, **self._spread(),
-            **session_diagnostics(self.pbrl, self.data, stats, probs), **self._baseline_diagnostics(),
-            **({"member_resets": stats.member_resets} if self.config.reward.reset_dead_members else {}),
-            "reward_seconds": reward_seconds(), "relabel_seconds": relabel_seconds(),
-        }  # fmt: skip
-        if self.run is not None:
-            self.run.sessions.append(row)
-            self.run.scalars("session", self.step, row)
-            for epoch in stats.trajectory:
-                self.run.epochs.append(
-                    {"session": self.sessions, "step": self.step, **dataclasses.asdict(epoch)}
-                )
-        if self.report is not None:
-            self.report(session_line(row))
+        """A feedback session (:func:`rime_agent.feedback_session.run_session`); a method: tests wrap it."""
+        run_session(self)
 
-    def _spread(self) -> dict[str, float]:
-        """The discriminator's KL spread statistic: ``s_kl`` (paper) or ``kl_var`` (official)."""
-        disc = self.trainer.discriminator
-        if not disc.active:
-            return {}
-        return {"kl_var": disc.stats.var} if disc.semantics == "official" else {"s_kl": disc.s_kl}
-
-    def _baseline_diagnostics(self) -> dict[str, Any]:
-        """SURF's confident fraction, RUNE's bonus weight (columns only for the baselines that are on)."""
-        row: dict[str, Any] = {}
-        if self.surf is not None:
-            row.update(surf_confident=self.surf.confident, surf_unlabelled=len(self.surf.pool))
-        if (cfg := self.config.rune).enabled:
-            row["rune_beta"] = rune.bonus_weight(self.step, cfg.beta_init, cfg.decay)
-        return row
-
-    def _segments(self, rows: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Observations and actions ``(C, L, dim)`` of the stored segments at chronological ``positions``."""
-        ring = rows[positions[:, None] + np.arange(self.window[1])]
-        return self.buffer.observations[ring, 0], self.buffer.actions[ring, 0]
-
-    # ------------------------------------------------------------------------ schedule and files
-    def _on_schedule(self, run: RunDir) -> None:
-        cfg = self.config.run
-        if cfg.eval_every and self.step % cfg.eval_every == 0:
-            self._evaluate(run)
-        if self.step % cfg.log_every == 0:
-            self._log(run)
-        if cfg.checkpoint_every and self.obs is None and self.step >= self.next_checkpoint:
-            self.next_checkpoint = self.step + cfg.checkpoint_every
-            with self.timers("checkpoint"):
-                save_checkpoint(self, run)
-
+    # ---------------------------------------------------------------------------- evaluation
     def evaluate(self, episodes: int | None = None) -> float:
         """The protocol's metric over ``episodes`` deterministic episodes on the separate evaluation env."""
         evaluator = self.build_evaluator()
@@ -482,84 +380,3 @@ class RIME:
             eval_env = gym.make(self.env_id, **{**self.env_kwargs, "feedback_budget": 0})
             self.evaluator = Evaluator(eval_env, self.pbrl.protocol.metric, self.eval_seed)
         return self.evaluator
-
-    def _evaluate(self, run: RunDir) -> None:
-        value = self.evaluate()
-        run.evaluations.append({"step": self.step, "metric": self.pbrl.protocol.metric, "value": value})
-        run.scalars("eval", self.step, {self.pbrl.protocol.metric: value})
-        if self.report is not None:
-            metric, episodes = self.pbrl.protocol.metric, self.config.run.eval_episodes
-            self.report(evaluation_line(self.step, metric, value, episodes))
-
-    def _log(self, run: RunDir) -> None:
-        sac = self.model.logger.name_to_value
-        phase = (
-            "seed"
-            if self.step <= self.seed_steps
-            else "online"
-            if self.step > self.pretrain_end
-            else "pretrain"
-        )
-        losses = ("train/actor_loss", "train/critic_loss", "train/ent_coef")
-        row: dict[str, Any] = {
-            "step": self.step, "phase": phase, "episodes": self.episode, "labels": len(self.data),
-            "feedback_used": self.pbrl.feedback_used,
-            "steps_per_second": (self.step - self.wall[1]) / max(time.time() - self.wall[0], 1e-9),
-            **{k: float(sac[k]) for k in losses if k in sac},
-            **{k: float(np.mean(v)) for k, v in self.recent.items() if v},
-        }  # fmt: skip
-        self.recent = {k: [] for k in self.recent}
-        run.metrics.append(row)
-        run.scalars("train", self.step, row)
-
-    def _open_run(self) -> RunDir:
-        if self.run is not None:
-            return self.run
-        if self.run_path is None:
-            stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-            name = self.env_id.replace("/", "_")
-            self.run_path = Path(self.config.run.root) / f"{name}__{self.config.algo}__s{self.seed}__{stamp}"
-        resuming = (self.run_path / "config.json").exists()
-        self.run = RunDir(
-            self.run_path, self.config.run.tensorboard, resume_step=self.step if resuming else None
-        )
-        if not resuming:
-            meta = {"env_id": self.env_id, "env_kwargs": self.env_kwargs, "seed": self.seed}
-            self.run.write_json("config.json", {**meta, "config": self.config.to_dict()})
-        return self.run
-
-    def _finish(self, run: RunDir) -> None:
-        evaluations = run.evaluations.rows()
-        if self.config.run.eval_every and (not evaluations or int(evaluations[-1]["step"]) != self.step):
-            self._evaluate(run)
-        save_checkpoint(self, run)
-        self.save(run.path / "model.pt")
-        evaluations = run.evaluations.rows()
-        final = float(evaluations[-1]["value"]) if evaluations else None
-        run.write_json("summary.json", _summary(self, final))
-        run.plot_curve(f"{self.config.algo} on {self.env_id} (seed {self.seed})", self.pbrl.protocol.metric)
-        run.close()
-
-
-def _number(text: str) -> float | str | None:
-    """A CSV cell as a float where it is one (empty: ``None``)."""
-    if text == "":
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        return text
-
-
-def _seconds(totals: dict[str, float]) -> dict[str, float]:
-    """Seconds per part of a run (:func:`time_parts`), then evaluation and checkpointing."""
-    return {**time_parts(totals), **{name: totals.get(name, 0.0) for name in ("eval", "checkpoint")}}
-
-
-def _summary(agent: RIME, final: float | None) -> dict[str, Any]:
-    return {
-        "env_id": agent.env_id, "algo": agent.config.algo, "seed": agent.seed, "steps": agent.step,
-        "metric": agent.pbrl.protocol.metric, "final_eval": final, "episodes": agent.episode,
-        "sessions": agent.sessions, "feedback_used": agent.pbrl.feedback_used, "labels": len(agent.data),
-        "seconds": _seconds(agent.timers.state_dict()),
-    }  # fmt: skip

@@ -2,8 +2,10 @@
 
 The graph counts every import statement, at module level, under ``TYPE_CHECKING`` or inside a function,
 because each is a dependency of the module's meaning even where it is not one at import time.
-Layers, bottom up: ``variants`` (data) < ``config`` < ``presets`` < the agent's parts < ``agent`` <
-``algorithms`` (the factories) and ``cli``; ``persistence`` is handed the agent and never imports it.
+Layers, bottom up: ``variants`` (data) < the config modules (``config_checks`` < ``config_pebble``,
+``config_rime``, ``config_baselines`` < ``config``) < ``presets`` < the agent's parts < ``agent`` <
+``algorithms`` (the factories) and ``cli``; ``persistence``, ``feedback_session``, ``online_baselines``
+and ``run_schedule`` are handed the agent and never import it.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ def imported(path: Path) -> set[str]:
 
 
 GRAPH = {name: imported(path) for name, path in MODULES.items()}
+SECTION_MODULES = ("rime_agent.config_pebble", "rime_agent.config_rime", "rime_agent.config_baselines")
+"""The config sections, grouped by what they configure: the PEBBLE pipeline, RIME's method, the baselines."""
 
 
 def cycle_through(start: str) -> list[str] | None:
@@ -64,7 +68,7 @@ def cycle_through(start: str) -> list[str] | None:
 def test_the_graph_sees_the_imports_it_should():
     # a sanity check of the parser itself: these edges exist (top level, submodule form, TYPE_CHECKING)
     assert "rime_agent.persistence" in GRAPH["rime_agent.agent"]
-    assert {"rime_agent.baselines.mrn", "rime_agent.baselines.rune"} <= GRAPH["rime_agent.agent"]
+    assert {"rime_agent.baselines.mrn", "rime_agent.baselines.rune"} <= GRAPH["rime_agent.online_baselines"]
     assert "rime_agent.config" in GRAPH["rime_agent.reward_training"]  # under TYPE_CHECKING
     assert "rime_agent.agent" in GRAPH["rime_agent.algorithms"]  # inside the factory
 
@@ -74,11 +78,15 @@ def test_no_module_imports_itself_back(module):
     assert cycle_through(module) is None, " -> ".join(cycle_through(module) or [])
 
 
-def test_config_and_presets_sit_below_the_agent_and_persistence_never_imports_it():
+def test_config_and_presets_sit_below_the_agent_and_its_handed_parts_never_import_it():
     assert GRAPH["rime_agent.variants"] == set()
-    assert GRAPH["rime_agent.config"] == {"rime_agent.variants"}
+    assert GRAPH["rime_agent.config_checks"] == set()
+    for sections in SECTION_MODULES:
+        assert GRAPH[sections] == {"rime_agent.config_checks"}, sections
+    assert GRAPH["rime_agent.config"] == {"rime_agent.variants", "rime_agent.config_checks", *SECTION_MODULES}
     assert GRAPH["rime_agent.presets"] == {"rime_agent.config", "rime_agent.variants"}
-    assert "rime_agent.agent" not in GRAPH["rime_agent.persistence"]
+    for handed_the_agent in ("persistence", "feedback_session", "online_baselines", "run_schedule"):
+        assert "rime_agent.agent" not in GRAPH[f"rime_agent.{handed_the_agent}"], handed_the_agent
     below_agent = set(MODULES) - {"rime_agent", "rime_agent.agent", "rime_agent.algorithms",
                                   "rime_agent.cli", "rime_agent.__main__"}  # fmt: skip
     for module in below_agent:
