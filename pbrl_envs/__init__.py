@@ -25,6 +25,7 @@ from pbrl_envs.extras import MissingExtra
 from pbrl_envs.extras import require as require_extra
 from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import Segment
+from pbrl_envs.progress import bar_wanted
 from pbrl_envs.protocol import Protocol, protocol_for
 from pbrl_envs.registration import ENV_VERSION, env_id, register_envs
 from pbrl_envs.reward_track import RewardLearner, RewardLearnerConfig
@@ -58,6 +59,7 @@ __all__ = [
     "TaskSpec",
     "TeacherConfig",
     "atomic_path",
+    "bar_wanted",
     "call_each",
     "env_id",
     "is_success_metric",

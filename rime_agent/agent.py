@@ -42,8 +42,7 @@ import torch
 from stable_baselines3.common.utils import get_device
 from tqdm.auto import tqdm
 
-from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig
-from pbrl_envs.progress import bar_wanted
+from pbrl_envs import Evaluator, PbRLEnv, Protocol, TeacherConfig, bar_wanted
 from rime_agent.baselines.surf import SURF, UnlabelledPairs
 from rime_agent.config import RIMEConfig
 from rime_agent.feedback_session import run_session

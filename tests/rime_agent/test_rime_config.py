@@ -350,7 +350,8 @@ def test_entry_points_build_each_variant():
     group = pyproject["project"]["entry-points"]["pbrl_envs.algorithms"]
     group = {name: target for name, target in group.items() if target.startswith("rime_agent.")}
     assert set(group) == set(ALGORITHMS)
-    assert pyproject["project"]["scripts"]["rime-train"] == "rime_agent.cli:main"
+    # rime-train runs rime_agent.cli:main through the one catch of missing extras
+    assert pyproject["project"]["scripts"]["rime-train"] == "pbrl_envs.scripts:rime_train"
     for name, target in group.items():
         module, attr = target.split(":")
         factory = getattr(importlib.import_module(module), attr)
