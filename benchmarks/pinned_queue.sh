@@ -59,6 +59,9 @@ pinned_dir=$(realpath -m "${PINNED_DIR:-$(dirname "${checkout}")/pinned}")
 die() { echo "pinned_queue: $*" >&2; exit 2; }
 [[ -f "${queue}" ]] || die "no queue file ${queue}"
 [[ -x "${venv}/bin/pbrl-bench" ]] || die "no ${venv}/bin/pbrl-bench (make .venv/.installed first, or pass VENV)"
+# The runner is started as `python -m pbrl_envs.benchmark.cli`, not by the venv's pbrl-bench script: that
+# script imports the entry point of the checkout's pyproject.toml (pbrl_envs.scripts since 3492803), which an
+# older pin's code does not have; every pin has the module.
 
 # The sweep file's text as the run will see it: the clone's (or the pin's) own, else this checkout's.
 sweep_text() {  # PIN_DIR COMMIT SWEEP
@@ -177,7 +180,7 @@ for i in "${!lines[@]}"; do
   fi
   echo "$(date -u +%FT%TZ) ${dir} @ ${commit:0:12}: ${line}"
   # shellcheck disable=SC2086  # the options are split into words on purpose
-  in_clone "${dir}" "${venv}/bin/pbrl-bench" run --sweep "${sweep}" ${options} --quiet \
+  in_clone "${dir}" "${venv}/bin/python" -m pbrl_envs.benchmark.cli run --sweep "${sweep}" ${options} --quiet \
     || echo "pinned_queue: ${line} ended with $?"
   if [[ "${out}" != /* && -d "${cells}/cells" ]]; then
     "${here}/sync_cells.sh" "${cells}" "${checkout}/${out}"
