@@ -145,7 +145,7 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
     missing = [k for k in ("algos", "envs", "seeds", "out") if k not in settings]
     if missing:
         raise ValueError(f"missing {', '.join(missing)} (give them as options or in the --sweep file)")
-    settings["overrides"] = _by_full_name(overrides, settings["algos"])
+    settings["overrides"] = by_full_name(overrides, settings["algos"], "algos")
     return settings
 
 
@@ -168,16 +168,24 @@ def parse_set(item: str) -> tuple[str, str, Any]:
     return algo, key, _value(value)
 
 
-def _by_full_name(overrides: dict[str, dict[str, Any]], algos: list[str]) -> dict[str, dict[str, Any]]:
-    """``overrides`` keyed by the ``--algos`` names, where they were given by a report's display name."""
+def by_full_name(
+    overrides: dict[str, dict[str, Any]], names: list[str], kind: str
+) -> dict[str, dict[str, Any]]:
+    """``overrides`` keyed by the full ``names`` (of ``--algos`` or ``--learners``), given full or displayed.
+
+    ``kind`` names the list in the error.
+
+    Raises:
+        ValueError: For settings of a name that is not among ``names``.
+    """
     from pbrl_envs.benchmark.report import display_names
 
-    full = {short: name for name, short in display_names(algos).items()}
+    full = {short: name for name, short in display_names(names).items()}
     out: dict[str, dict[str, Any]] = {}
-    for algo, values in overrides.items():
-        name = algo if algo in algos else full.get(algo)
+    for given, values in overrides.items():
+        name = given if given in names else full.get(given)
         if name is None:
-            raise ValueError(f"settings for {algo!r}, which is not among the algos {algos}")
+            raise ValueError(f"settings for {given!r}, which is not among the {kind} {names}")
         out.setdefault(name, {}).update(values)
     return out
 

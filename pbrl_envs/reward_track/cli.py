@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from pbrl_envs.benchmark.cli import _csv, _load_toml, parse_set
+from pbrl_envs.benchmark.cli import _csv, _load_toml, by_full_name, parse_set
 from pbrl_envs.benchmark.settings import check_settings, int_at_least
 
 _PLAN_KEYS = {
@@ -128,22 +128,8 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
     missing = [k for k in ("learners", "tasks", "teachers", "seeds", "out") if k not in settings]
     if missing:
         raise ValueError(f"missing {', '.join(missing)} (give them as options or in the --sweep file)")
-    settings["overrides"] = _by_full_name(overrides, settings["learners"])
+    settings["overrides"] = by_full_name(overrides, settings["learners"], "learners")
     return settings
-
-
-def _by_full_name(overrides: dict[str, dict[str, Any]], learners: list[str]) -> dict[str, dict[str, Any]]:
-    """``overrides`` keyed by the ``--learners`` names, where they were given by the report's short name."""
-    from pbrl_envs.benchmark.report import display_names
-
-    full = {short: name for name, short in display_names(learners).items()}
-    out: dict[str, dict[str, Any]] = {}
-    for learner, values in overrides.items():
-        name = learner if learner in learners else full.get(learner)
-        if name is None:
-            raise ValueError(f"settings for {learner!r}, which is not among the learners {learners}")
-        out.setdefault(name, {}).update(values)
-    return out
 
 
 def _run(args: argparse.Namespace) -> int:
