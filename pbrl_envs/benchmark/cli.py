@@ -22,7 +22,7 @@ import argparse
 import dataclasses
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -228,16 +228,23 @@ def _invalid_reason(out: Path, cell: Cell) -> str:
     return f"  ({record}: {read_record(record, dataclasses.asdict(cell))[1]}; a rerun runs it again)"
 
 
+def list_entries(
+    entries: Mapping[str, str], load: Callable[[str], Any], describe: Callable[[Any], str], width: int
+) -> int:
+    """Print a line per registered entry (``name -> target``): its description, or why it cannot load."""
+    for name, target in entries.items():
+        try:
+            text = describe(load(name))
+        except Exception as error:  # noqa: BLE001  (a broken third-party package must not hide the rest)
+            text = f"(cannot load: {type(error).__name__}: {error})"
+        print(f"{name:<{width}} {text}  [{target}]")
+    return 0
+
+
 def _list() -> int:
     from pbrl_envs.benchmark.registry import available_algorithms, describe, load_algorithm
 
-    for name, target in available_algorithms().items():
-        try:
-            text = describe(load_algorithm(name))
-        except Exception as error:  # noqa: BLE001  (a broken third-party package must not hide the rest)
-            text = f"(cannot load: {type(error).__name__}: {error})"
-        print(f"{name:<14} {text}  [{target}]")
-    return 0
+    return list_entries(available_algorithms(), load_algorithm, describe, 14)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from pbrl_envs.benchmark.cli import _csv, _load_toml, by_full_name, parse_set
+from pbrl_envs.benchmark.cli import _csv, _load_toml, by_full_name, list_entries, parse_set
 from pbrl_envs.benchmark.settings import check_settings, int_at_least
 
 _PLAN_KEYS = {
@@ -182,13 +182,7 @@ def _report(out: Path, seed: int) -> int:
 def _list() -> int:
     from pbrl_envs.reward_track.learner import available_learners, describe, load_learner
 
-    for name, target in available_learners().items():
-        try:
-            text = describe(load_learner(name))
-        except Exception as error:  # noqa: BLE001  (a broken third-party package must not hide the rest)
-            text = f"(cannot load: {type(error).__name__}: {error})"
-        print(f"{name:<12} {text}  [{target}]")
-    return 0
+    return list_entries(available_learners(), load_learner, describe, 12)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
