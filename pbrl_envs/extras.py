@@ -1,9 +1,9 @@
 """The optional parts of the package, and the error that names the extra to install when one is missing.
 
 ``pip install pbrl-envs`` installs the env family with NumPy and Gymnasium only. Each simulator suite, the
-agent, the labelling app, the benchmark runner's figures, Gymnasium's video recorder, the Minari export and
-the runner's Ray backend are extras (``pip install 'pbrl-envs[dmc,agent]'``); :data:`EXTRAS` maps each to
-the modules it brings.
+agent, the labelling app, the benchmark runner's figures, Gymnasium's video recorder, the Minari export,
+crowd-kit's aggregators and the runner's Ray backend are extras (``pip install 'pbrl-envs[dmc,agent]'``);
+:data:`EXTRAS` maps each to the modules it brings.
 
 Whatever uses an extra checks for it first (:func:`require`, :func:`needs`), on import (``rime_agent``,
 ``pbrl_envs.wrappers.LearnedRewardVecEnv``, the labelling server) or on use (``gym.make`` of a task, a
@@ -42,6 +42,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "video": ("moviepy",),
     "minari": ("minari", "h5py"),
     "ray": ("ray",),
+    "crowd": ("crowdkit", "pandas"),
 }
 """Each extra of ``pyproject.toml`` and the top-level modules that show it is installed."""
 

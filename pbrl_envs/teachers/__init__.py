@@ -1,4 +1,4 @@
-"""Scripted (noisy) preference teachers, pure numpy.
+"""Scripted (noisy) preference teachers and crowds of them, pure numpy.
 
 Example:
     >>> import numpy as np
@@ -12,8 +12,17 @@ Example:
 from __future__ import annotations
 
 from pbrl_envs.teachers.config import PAPER_TEACHER_GRID, TeacherConfig
+from pbrl_envs.teachers.crowd import (
+    CROWD_TEACHERS,
+    PRESETS,
+    CrowdConfig,
+    CrowdLabels,
+    CrowdTeacher,
+    parse_spec,
+)
 from pbrl_envs.teachers.scripted import Labels, ScriptedTeacher, make_teacher, rational_label
 
 __all__ = [
-    "PAPER_TEACHER_GRID", "Labels", "ScriptedTeacher", "TeacherConfig", "make_teacher", "rational_label",
+    "CROWD_TEACHERS", "PAPER_TEACHER_GRID", "PRESETS", "CrowdConfig", "CrowdLabels", "CrowdTeacher", "Labels",
+    "ScriptedTeacher", "TeacherConfig", "make_teacher", "parse_spec", "rational_label",
 ]  # fmt: skip

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -284,18 +285,23 @@ class ScriptedTeacher:
         )
 
 
-def make_teacher(spec: str | TeacherConfig, seed: SeedLike = None) -> ScriptedTeacher:
-    """Build a :class:`ScriptedTeacher` from a spec string or config.
+def make_teacher(spec: Any, seed: SeedLike = None) -> Any:
+    """Build a :class:`ScriptedTeacher` (or a crowd's :class:`~pbrl_envs.teachers.crowd.CrowdTeacher`).
 
     Args:
-        spec: A spec string such as ``'mistake0.1_skip0.1'``, or a :class:`TeacherConfig`.
+        spec: A spec string such as ``'mistake0.1_skip0.1'`` or ``'crowdmixed_k3'``, a
+            :class:`TeacherConfig` or a :class:`~pbrl_envs.teachers.crowd.CrowdConfig`.
         seed: An int >= 0, a ``np.random.SeedSequence``, or None for fresh entropy.
 
     Returns:
-        The teacher.
+        The teacher: a ``CrowdTeacher`` for a crowd spec, else a ``ScriptedTeacher``.
 
     Example:
         >>> make_teacher("myopic0.9", seed=1)
         ScriptedTeacher('myopic0.9', seed=1)
+        >>> make_teacher("crowdmixed_k3", seed=1)
+        CrowdTeacher('crowdmixed_k3', seed=1)
     """
-    return ScriptedTeacher(spec, seed=seed)
+    from pbrl_envs.teachers.crowd import make_crowd_or_teacher
+
+    return make_crowd_or_teacher(spec, seed=seed)
