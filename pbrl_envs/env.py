@@ -1,42 +1,51 @@
-"""``PbRLEnv``: a task whose true reward is hidden, with a scripted teacher behind a budgeted query API."""
+"""``PbRLEnv``: a task whose true reward is hidden, with a scripted teacher behind a budgeted query API.
+
+This module holds the env's stepping core: its construction, runs and episodes, ``step``, rendering.
+The segment and query API is :class:`pbrl_envs.env_queries.QueryMixin`, saving and restoring a run
+:class:`pbrl_envs.env_saving.SavingMixin`, and the checks of the constructor's arguments (with
+:func:`env_protocol`) live in :mod:`pbrl_envs.env_config`; their public names import from here too.
+"""
 
 from __future__ import annotations
 
-import difflib
 import math
 import warnings
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import replace
 from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 
-from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
-from pbrl_envs.history import History, Segment
-from pbrl_envs.protocol import Protocol, protocol_for
-from pbrl_envs.registration import ENTRY_POINT, env_id
-from pbrl_envs.run_state import check_run_state
-from pbrl_envs.state import StateFile
-from pbrl_envs.suites import TASKS, TaskSpec
+from pbrl_envs.env_config import (
+    HUMAN_TEACHER,
+    _nonnegative_int,
+    _positive_int,
+    _protocol,
+    _task_spec,
+    _teacher_config,
+    env_protocol,
+)
+from pbrl_envs.env_queries import RECENT_EPISODES, QueryMixin
+from pbrl_envs.env_saving import SavingMixin
+from pbrl_envs.feedback import FeedbackLog
+from pbrl_envs.history import History
+from pbrl_envs.protocol import Protocol
+from pbrl_envs.registration import env_id
+from pbrl_envs.suites import TaskSpec
 from pbrl_envs.suites.simulator import Simulator, make_simulator
-from pbrl_envs.teachers import Labels, ScriptedTeacher, TeacherConfig
+from pbrl_envs.teachers import ScriptedTeacher, TeacherConfig
 
 if TYPE_CHECKING:
     from pbrl_envs.human.teacher import HumanConfig, HumanTeacher
 
-HUMAN_TEACHER = "human"
-"""The teacher name of people labelling in ``pbrl-label serve`` instead of a script."""
-
-RECENT_EPISODES = 10
-"""Completed episodes whose mean per-step true reward sets the equal and skip thresholds."""
+__all__ = ["HUMAN_TEACHER", "RECENT_EPISODES", "PbRLEnv", "env_protocol"]
 
 _TEACHER_STREAM = 0x7EAC4E
 """Mixed with a reset seed to derive the teacher's seed, so sim and teacher draws are independent."""
 
 
-class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
+class PbRLEnv(QueryMixin, SavingMixin, gym.Env[np.ndarray, np.ndarray]):
     """A preference-based RL env: the reward is hidden, preferences come from a budgeted teacher.
 
     Made by ``gym.make("PbRL/{Task}-{teacher}-v0", **overrides)``; ``env.unwrapped`` is this class.
@@ -257,311 +266,10 @@ class PbRLEnv(gym.Env[np.ndarray, np.ndarray]):
         """``"human"``, or the scripted teacher's canonical spec (e.g. ``"mistake0.3"``)."""
         return HUMAN_TEACHER if self.human is not None else self.teacher_config.name
 
-    # ---------------------------------------------------------------------------------- queries
     @property
     def is_pbrl(self) -> bool:
         """False when made with ``reveal_reward=True``: such a run sees the true reward and is not PbRL."""
         return not self.reveal_reward
-
-    @property
-    def feedback_left(self) -> int:
-        """Labels the run may still ask for."""
-        return self.protocol.total_feedback - self._feedback_used
-
-    @property
-    def feedback_used(self) -> int:
-        """Labels asked for so far in this run (skipped ones included)."""
-        return self._feedback_used
-
-    @property
-    def feedback_refused(self) -> int:
-        """Pairs :meth:`query` refused in this run because they exceeded the budget (never charged)."""
-        return self._feedback_refused
-
-    @property
-    def num_steps(self) -> int:
-        """Transitions taken in this run; the next step id."""
-        return self._history.num_steps
-
-    @property
-    def oldest_step_id(self) -> int:
-        """The oldest step id that can still be queried."""
-        return self._history.oldest_id
-
-    def query(self, starts0: Any, starts1: Any) -> Feedback:
-        """Ask the teacher which segment of each pair it prefers.
-
-        Each start is the step id of a segment's first transition; the segment's ``segment_length`` steps
-        must all have been taken, still be held, and lie inside one episode. The same pair always gets the
-        same answer (mirrored when swapped), because the noise is keyed on (teacher seed, pair). Every pair
-        costs one unit of budget, skipped ones too. A query that fails charges nothing.
-
-        Raises:
-            ValueError: Starts of different lengths, not integers, negative, not taken yet, evicted, or
-                crossing an episode boundary; or a query before any step.
-            FeedbackBudgetExceeded: More pairs than :attr:`feedback_left`.
-        """
-        try:
-            s0, s1 = self._checked_pairs(starts0, starts1)
-        except FeedbackBudgetExceeded as error:
-            self._feedback_refused += error.requested
-            raise
-        length = self.segment_length
-        rewards = self._history.rewards
-        answer = self._teacher.label(
-            rewards[self._history.slots(s0, length)],
-            rewards[self._history.slots(s1, length)],
-            s0,
-            s1,
-            self._mean_step_reward(),
-        )
-        if self.human is not None:
-            answer = self._ask_human(s0, s1, answer)
-        rows = {
-            "starts0": s0,
-            "starts1": s1,
-            "labels": answer.labels.copy(),
-            "rational": answer.rational.copy(),
-            "corrupted": answer.corrupted.copy(),
-            "skipped": answer.skipped.copy(),
-            "flipped": answer.flipped.copy(),
-            "equal": answer.equal.copy(),
-            "env_step": np.full(len(s0), self._history.num_steps, dtype=np.int64),
-        }
-        self._reuse_earlier_answers(rows)
-
-        first_id = self._log_size()
-        query_ids = np.arange(first_id, first_id + len(s0), dtype=np.int64)
-        for i, key in enumerate(_pair_keys(s0, s1)):
-            self._answered.setdefault(key, first_id + i)
-        self._log_chunks.append(FeedbackLog(**rows))
-        self._log_cache = None
-        self._feedback_used += len(s0)
-        # The caller's own copies: editing them in place leaves the log (and later answers) alone.
-        return Feedback(
-            labels=rows["labels"].copy(), starts0=s0.copy(), starts1=s1.copy(), query_ids=query_ids
-        )
-
-    def check_query(self, starts0: Any, starts1: Any) -> None:
-        """Raise exactly the error :meth:`query` would for these pairs, without asking or charging."""
-        self._checked_pairs(starts0, starts1)
-
-    def _checked_pairs(self, starts0: Any, starts1: Any) -> tuple[np.ndarray, np.ndarray]:
-        s0 = _starts(starts0, "starts0")
-        s1 = _starts(starts1, "starts1")
-        if len(s0) != len(s1):
-            raise ValueError(f"starts0 has {len(s0)} entries but starts1 has {len(s1)}: they must pair up")
-        if self._history.num_steps == 0:
-            raise ValueError("no step has been taken in this run yet: there are no segments to compare")
-        if len(s0) > self.feedback_left:
-            raise FeedbackBudgetExceeded(len(s0), self.feedback_left)
-        self._history.check_starts(s0, self.segment_length, "starts0")
-        self._history.check_starts(s1, self.segment_length, "starts1")
-        return s0, s1
-
-    def _ask_human(self, s0: np.ndarray, s1: np.ndarray, oracle: Labels) -> Labels:
-        """People's labels for the pairs not answered before (those are reused), against the oracle's."""
-        assert self.human is not None
-        fresh = np.array([key not in self._answered for key in _pair_keys(s0, s1)], dtype=bool)
-        labels = np.full(len(s0), np.nan, dtype=np.float32)
-        if fresh.any():
-            labels[fresh] = self.human.label(self, s0[fresh], s1[fresh])
-        skipped = np.isnan(labels)
-        return Labels(
-            labels=labels,
-            rational=oracle.rational.copy(),
-            flipped=np.zeros(len(s0), dtype=bool),
-            skipped=skipped,
-            equal=labels == 0.5,
-            corrupted=~skipped & (labels != oracle.rational),
-        )
-
-    def _reuse_earlier_answers(self, rows: dict[str, np.ndarray]) -> None:
-        """Give a pair asked before exactly its first answer, even if the equal/skip threshold moved."""
-        if not self._answered:
-            return
-        keys = _pair_keys(rows["starts0"], rows["starts1"])
-        hits = [(i, self._answered.get(key)) for i, key in enumerate(keys)]
-        hits = [(i, q) for i, q in hits if q is not None]
-        if not hits:
-            return
-        log = self.feedback_log()
-        rows_now, earlier = np.array([i for i, _ in hits]), np.array([q for _, q in hits])
-        same_order = log.starts0[earlier] == rows["starts0"][rows_now]
-        for name in ("labels", "rational"):
-            values = getattr(log, name)[earlier]
-            rows[name][rows_now] = np.where(
-                same_order, values, np.where(np.isnan(values), values, 1 - values)
-            )
-        for name in ("corrupted", "skipped", "flipped", "equal"):
-            rows[name][rows_now] = getattr(log, name)[earlier]
-
-    def _log_size(self) -> int:
-        return sum(len(chunk) for chunk in self._log_chunks)
-
-    def _mean_step_reward(self) -> float:
-        """Mean true per-step reward over the last completed episodes (the held steps before any ends)."""
-        if self._recent:
-            return sum(r for r, _ in self._recent) / sum(n for _, n in self._recent)
-        held = np.arange(self._history.oldest_id, self._history.num_steps) % self._history.capacity
-        return float(self._history.rewards[held].mean())
-
-    def segment(self, start: int) -> Segment:
-        """The observations, actions and step ids of the segment starting at ``start``."""
-        return self._history.segment(self._held_start(start), self.segment_length)
-
-    def segments(self, starts: Any) -> tuple[np.ndarray, np.ndarray]:
-        """The observations and actions of many segments at once, as arrays.
-
-        Args:
-            starts: ``(N,)`` step ids, each the first of a held segment of one episode (as :meth:`query`
-                checks them; all are checked before any is read).
-
-        Returns:
-            float32 observations ``(N, H, obs_dim)`` (each the one its action was taken in) and float32
-            actions ``(N, H, act_dim)``, copies.
-
-        Example:
-            >>> import gymnasium as gym, pbrl_envs
-            >>> env = gym.make("PbRL/Reacher-oracle-v0")
-            >>> _ = env.reset(seed=0)
-            >>> for _ in range(100):  # two 50-step episodes
-            ...     *_, terminated, truncated, info = env.step(env.action_space.sample())
-            ...     if terminated or truncated:
-            ...         _ = env.reset()
-            >>> starts = env.unwrapped.segment_starts()  # H = 25: steps 0..25 and 50..75 start a segment
-            >>> len(starts), starts[[0, 25, 26, -1]].tolist(), info["episode_id"]
-            (52, [0, 25, 50, 75], 1)
-            >>> observations, actions = env.unwrapped.segments(starts[[0, -1]])
-            >>> observations.shape, actions.shape
-            ((2, 25, 10), (2, 25, 2))
-        """
-        array = self._held_starts(starts, "starts")
-        slots = self._history.slots(array, self.segment_length)
-        return self._history.observations[slots], self._history.actions[slots]
-
-    def segment_starts(self) -> np.ndarray:
-        """int64 ``(M,)``, ascending: every step id that :meth:`query` accepts as a start right now.
-
-        Those whose ``segment_length`` steps have all been taken, are still held and lie inside one
-        episode. It changes with every step (and the history's eviction); ask it when the pairs are drawn.
-        """
-        return self._history.segment_starts(self.segment_length)
-
-    def _held_start(self, start: int) -> int:
-        """``start`` as an int, if it begins a held segment of one episode; else ``ValueError``."""
-        return int(self._held_starts([start], "start")[0])
-
-    def _held_starts(self, starts: Any, name: str) -> np.ndarray:
-        """``starts`` as int64 ``(N,)``, if each begins a held segment of one episode; else ``ValueError``."""
-        array = _starts(starts, name)
-        if array.size and self._history.num_steps == 0:
-            raise ValueError("no step has been taken in this run yet: there are no segments")
-        self._history.check_starts(array, self.segment_length, name)
-        return array
-
-    def segment_physics(self, start: int) -> np.ndarray:
-        """float64 ``(H, state_dim)``: the physics state of each step of a segment, for rendering it.
-
-        Raises:
-            ValueError: The env does not record physics states (``record_physics=False``), or a bad start.
-        """
-        if self._history.physics is None:
-            raise ValueError("this env does not record physics states: make it with record_physics=True")
-        slots = self._history.slots(np.array([self._held_start(start)]), self.segment_length)[0]
-        return self._history.physics[slots]
-
-    def feedback_log(self) -> FeedbackLog:
-        """Every answered query of this run, with the truth behind it. For evaluation only."""
-        if self._log_cache is None:
-            self._log_cache = FeedbackLog.concatenate(self._log_chunks)
-            self._log_chunks = [self._log_cache]
-        return self._log_cache
-
-    # ----------------------------------------------------------------------------- save/restore
-    def state_dict(self) -> dict[str, Any]:
-        """The run's teacher-side state: history, counters, budget, teacher seed, log and sim RNG.
-
-        Restore it into a fresh env of the same id with :meth:`load_state_dict`, then call ``reset()``
-        (unseeded) to continue the run: nothing is charged or drawn twice, and step ids carry on.
-        """
-        log = self.feedback_log()
-        return {
-            "task": self.task.name,
-            "teacher": self.teacher_name,
-            "segment_length": self.segment_length,
-            "total_feedback": self.protocol.total_feedback,
-            "teacher_seed": str(self.teacher_seed),
-            "human_run": "" if self.human is None else self.human.run_name,
-            "feedback_used": self._feedback_used,
-            "feedback_refused": self._feedback_refused,
-            "episode": self._episode,
-            "recent_returns": np.array([r for r, _ in self._recent], dtype=np.float64),
-            "recent_lengths": np.array([n for _, n in self._recent], dtype=np.int64),
-            "sim_rng": self._sim.get_rng_state(),
-            "history": self._history.state_dict(),
-            "log": log.state_dict(),
-        }
-
-    def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore :meth:`state_dict`; the env must have the same task, teacher, segment length and budget.
-
-        Every field is checked first (:func:`pbrl_envs.run_state.check_run_state`), then applied in one
-        step: a refused state leaves the env exactly as it was.
-
-        Raises:
-            ValueError: A missing or inconsistent field, or the state of another env; the message names
-                the field.
-        """
-        saved = check_run_state(self, state, RECENT_EPISODES)
-        self.teacher_seed = saved.teacher.seed
-        self._teacher = saved.teacher
-        self._history = saved.history
-        self._feedback_used = saved.feedback_used
-        self._feedback_refused = saved.feedback_refused
-        self._episode = saved.episode
-        self._episode_return = 0.0
-        self._episode_length = 0
-        self._recent = deque(saved.recent, maxlen=RECENT_EPISODES)
-        self._log_chunks, self._log_cache = [saved.log], saved.log
-        self._answered = {}
-        for i, key in enumerate(_pair_keys(saved.log.starts0, saved.log.starts1)):
-            self._answered.setdefault(key, i)
-        self._needs_reset = True
-        self._observation = None
-        self._sim.apply_rng_state(saved.sim_rng)
-        if self.human is not None and saved.human_run:
-            self.human.run_name = saved.human_run
-
-    def export_preferences(self, path: str, **options: Any) -> Any:
-        """Write this run's answered queries as a preference dataset (the format every teacher shares).
-
-        ``options`` are those of :func:`pbrl_envs.datasets.export_preferences`: ``include_truth`` (the
-        evaluation-only rational labels and corrupted flags, off by default), ``minari_root`` (also the
-        transitions behind the pairs, as a Minari dataset there), ``dataset_id``, ``episodes``. Returns
-        the path written.
-        """
-        from pbrl_envs.datasets import export_preferences
-
-        return export_preferences(self, path, **options)
-
-    def save_state(self, path: str) -> None:
-        """Write :meth:`state_dict` to an ``.npz`` file (no pickle)."""
-        StateFile.write(path, self.state_dict())
-
-    def load_state(self, path: str) -> None:
-        """Restore a file written by :meth:`save_state`, checked first as in :meth:`load_state_dict`.
-
-        Raises:
-            FileNotFoundError: No file at ``path``.
-            ValueError: The file is not a state file, or holds a refused state; the message names the file
-                (and the field).
-        """
-        state = StateFile.read(path)
-        try:
-            self.load_state_dict(state)
-        except ValueError as error:
-            raise ValueError(f"{path}: {error}") from None
 
     def run_pending_call(self) -> Any:
         """Run and clear the call queued in :attr:`pending_call` (the vector-env helpers use this)."""
@@ -590,98 +298,3 @@ _VECTOR_CALLABLE = frozenset(
         "load_state",
     }
 )
-
-
-def _task_spec(task: str) -> TaskSpec:
-    if task not in TASKS:
-        close = difflib.get_close_matches(str(task), TASKS, n=3)
-        hint = f" Did you mean {', '.join(map(repr, close))}?" if close else ""
-        raise ValueError(f"unknown task {task!r}.{hint} pbrl_envs.tasks() lists all {len(TASKS)} tasks.")
-    return TASKS[task]
-
-
-def env_protocol(env_id: str, **make_kwargs: Any) -> Protocol:
-    """The protocol ``gym.make(env_id, **make_kwargs).unwrapped.protocol`` has, without making the env.
-
-    Example:
-        >>> from pbrl_envs.env import env_protocol
-        >>> env_protocol("PbRL/Walker-walk-mistake0.3-v0", feedback_budget=42).total_feedback
-        42
-
-    Raises:
-        ValueError: If ``env_id`` is not a ``PbRL/...`` id, or for bad keyword arguments.
-    """
-    spec = gym.spec(env_id)
-    if spec.entry_point != ENTRY_POINT:
-        raise ValueError(f"{env_id!r} is not a PbRL/... env (its entry point is {spec.entry_point!r})")
-    kwargs = {**spec.kwargs, **make_kwargs}
-    return _protocol(
-        _task_spec(kwargs["task"]),
-        _teacher_config(kwargs.get("teacher", "oracle")),
-        kwargs.get("protocol"),
-        kwargs.get("feedback_budget"),
-    )
-
-
-def _teacher_config(teacher: str | TeacherConfig) -> TeacherConfig:
-    """The scripted teacher's config (the oracle, which gives the rational labels, for ``human``)."""
-    if teacher == HUMAN_TEACHER:
-        return TeacherConfig()
-    return teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher)
-
-
-def _protocol(
-    task: TaskSpec,
-    teacher: TeacherConfig,
-    protocol: Protocol | Mapping[str, Any] | None,
-    feedback_budget: int | None,
-) -> Protocol:
-    base = protocol_for(task, teacher.eps_mistake)
-    if isinstance(protocol, Protocol):
-        base = protocol
-    elif protocol is not None:
-        unknown = set(protocol) - set(base.__dataclass_fields__)
-        if unknown:
-            raise ValueError(
-                f"unknown protocol fields {sorted(unknown)}; allowed: {sorted(base.__dataclass_fields__)}"
-            )
-        base = replace(base, **protocol)
-    if feedback_budget is not None:
-        base = replace(base, total_feedback=_nonnegative_int(feedback_budget, "feedback_budget"))
-    _nonnegative_int(base.total_feedback, "total_feedback")
-    return base
-
-
-def _nonnegative_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be a non-negative int, got {value!r}")
-    return int(value)
-
-
-def _positive_int(value: Any, name: str) -> int:
-    if _nonnegative_int(value, name) == 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    return int(value)
-
-
-def _pair_keys(starts0: np.ndarray, starts1: np.ndarray) -> list[tuple[int, int]]:
-    """Each pair as (smaller start, larger start): a pair and its swap share one key."""
-    return [(min(a, b), max(a, b)) for a, b in zip(starts0.tolist(), starts1.tolist(), strict=True)]
-
-
-def _starts(values: Any, name: str) -> np.ndarray:
-    """Validate query starts: a 1-D sequence of non-negative integers, as int64."""
-    array = np.asarray(values)
-    if array.ndim != 1:
-        raise ValueError(f"{name} must be a 1-D sequence of step ids, got shape {array.shape}")
-    if array.size and (array.dtype == bool or not np.issubdtype(array.dtype, np.integer)):
-        raise ValueError(
-            f"{name} must hold integer step ids, got {array.tolist()[0]!r} (dtype {array.dtype})"
-        )
-    if array.size and array.dtype.kind == "u" and array.max() > np.iinfo(np.int64).max:
-        raise ValueError(f"{name} contains {int(array.max())}, which is beyond any step id")
-    array = array.astype(np.int64)
-    negative = array < 0
-    if negative.any():
-        raise ValueError(f"{name} contains {int(array[negative][0])}: step ids are non-negative")
-    return array

@@ -140,6 +140,8 @@ def test_other_tasks_get_documented_defaults():
     [
         "pbrl_envs",
         "pbrl_envs.env",
+        "pbrl_envs.env_config",
+        "pbrl_envs.env_queries",
         "pbrl_envs.feedback",
         "pbrl_envs.history",
         "pbrl_envs.protocol",
