@@ -22,11 +22,22 @@ name           rime_agent variant          reward learning
 ``ls``         ``pebble-ls``               label smoothing (r = 0.1)
 ============== =========================== ====================================================
 
-No learner warm-starts (RIME's warm start needs the RL pre-training's states; ``reward_robustness.py``
-runs it on the pool's states, a later pass of the track). The selecting learners (``rime``,
+``rime-ws`` and ``rime-ws-paper`` (``rime_agent.reward_learners:RimeWarmStart`` and
+``:RimeWarmStartPaper``) are full RIME, the ``rime`` variant: before their first session they run RIME's
+warm start (:func:`rime_agent.pool_warm_start.warm_start_on_segments`, the agent's ``WarmStart`` and
+``StateEntropyReward``) on the states of the first session's segments, which stand for the agent's
+pre-training buffer (1000 labels in sessions of 100 give 10,000 states, the cpu preset's 1000 + 9000
+pre-training steps on Meta-World), with the official target or the paper's; ``warm_start_calls``
+pre-training calls (default :data:`WARM_START_CALLS`, what ``benchmarks/results/reward_robustness_metaworld``
+ran: the preset's 9000 cost 11 CPU minutes a run). The selecting learners (``rime``,
 ``rime-paper``, ``adt``) report ``trusted``/``flipped`` masks of their last session's last epoch
 (ADT: the pairs member 0 kept), so the track measures their corruption detection. The torch generator of
 the initial weights and minibatches is drawn from the cell's seed, the same for every learner.
+
+Two settings of the track's own, besides the RIMEConfig fields (``--set LEARNER:KEY=VALUE``):
+``mixed_precision`` (``auto``, the default: on where the CPU has bf16 matmuls; ``true``; ``false``) trains
+in bf16 with float32 weights (:mod:`rime_agent.reward_mixed_precision`: a third of the time, scored in
+float32), and ``warm_start_calls`` (the warm-started learners).
 """
 
 from __future__ import annotations
@@ -41,10 +52,28 @@ from pbrl_envs import RewardLearnerConfig
 from rime_agent.config import RIMEConfig
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
+from rime_agent.reward_mixed_precision import bf16_matmuls, mixed_precision_
 from rime_agent.reward_training import SessionStats, build_reward_learner
 
-_WEIGHTS_STREAM = 0x3EA9D
-"""Mixed into the cell's seed for the learner's torch generator."""
+_WEIGHTS_STREAM, _WARM_STREAM = 0x3EA9D, 0x3EA9E
+"""Mixed into the cell's seed for the learner's torch generator and the warm start's draws."""
+TRACK_SETTINGS = {"mixed_precision": "auto", "warm_start_calls": 1000}
+"""The track's own learner settings (not RIMEConfig fields) and their defaults."""
+WARM_START_CALLS = TRACK_SETTINGS["warm_start_calls"]
+"""Warm-start calls of ``rime-ws`` unless ``warm_start_calls`` says otherwise."""
+
+
+def track_settings(config: RewardLearnerConfig) -> dict[str, Any]:
+    """The track's own settings of ``config.overrides`` with their defaults, checked (one line if bad)."""
+    found = {**TRACK_SETTINGS, **{k: v for k, v in config.overrides.items() if k in TRACK_SETTINGS}}
+    mixed = found["mixed_precision"]
+    if mixed not in ("auto", True, False):
+        raise ValueError(f"mixed_precision must be auto, true or false, got {mixed!r}")
+    calls = found["warm_start_calls"]
+    if isinstance(calls, bool) or not isinstance(calls, int) or calls < 1:
+        raise ValueError(f"warm_start_calls must be an int >= 1, got {calls!r}")
+    found["mixed_precision"] = bf16_matmuls() if mixed == "auto" else mixed
+    return found
 
 
 def rime_config(variant: str, config: RewardLearnerConfig, own: dict[str, Any]) -> RIMEConfig:
@@ -53,8 +82,9 @@ def rime_config(variant: str, config: RewardLearnerConfig, own: dict[str, Any]) 
     Raises:
         ValueError: An unknown preset or setting, or a schedule the preset refuses (one line).
     """
+    given = {k: v for k, v in config.overrides.items() if k not in TRACK_SETTINGS}
     settings = {"feedback.total": config.labels, "feedback.per_session": config.per_session, **own,
-                **config.overrides}  # fmt: skip
+                **given}  # fmt: skip
     try:
         preset = RIMEConfig.preset(config.preset, variant).override(settings)
         return resolve(
@@ -77,22 +107,40 @@ class AgentRewardLearner:
     description: ClassVar[str] = "CE (PEBBLE): the pebble variant's reward learning"
 
     def __init__(self, config: RewardLearnerConfig) -> None:
+        self.settings = track_settings(config)
         self.config = rime_config(self.variant, config, self.own)
+        self.seed = config.seed
         seed = int(np.random.SeedSequence([config.seed, _WEIGHTS_STREAM]).generate_state(1)[0])
         generator = torch.Generator().manual_seed(seed)
         self.model, self.trainer = build_reward_learner(
             self.config, config.obs_dim, config.act_dim, generator
         )
+        if self.settings["mixed_precision"]:
+            mixed_precision_(self.model)
         self.data = PreferenceDataset(config.segment_length, config.obs_dim, config.act_dim)
         self.stats: SessionStats | None = None
+        self.warm: dict[str, float] | None = None
 
     def fit_session(
         self, obs_a: np.ndarray, act_a: np.ndarray, obs_b: np.ndarray, act_b: np.ndarray, labels: np.ndarray
     ) -> None:
         """Add the session's pairs to every label so far and train one session on them, as the agent does."""
+        if self.config.warm_start.enabled and self.warm is None:
+            self._warm_start(np.concatenate([obs_a, obs_b]), np.concatenate([act_a, act_b]))
         ids = np.arange(len(self.data), len(self.data) + len(labels))
         self.data.add(obs_a, act_a, obs_b, act_b, np.asarray(labels, np.float32), ids, ids, ids)
         self.stats = self.trainer.train_session(self.data)
+
+    def _warm_start(self, obs: np.ndarray, act: np.ndarray) -> None:
+        """RIME's warm start on the first session's distinct segments, before their labels train anything."""
+        from rime_agent.pool_warm_start import warm_start_on_segments
+
+        _, first = np.unique(obs.reshape(len(obs), -1), axis=0, return_index=True)
+        obs, act = obs[np.sort(first)], act[np.sort(first)]  # a segment in two pairs is one in the buffer
+        seeds = np.random.SeedSequence([self.seed, _WARM_STREAM]).spawn(2)
+        self.warm = warm_start_on_segments(
+            obs, act, self.config, self.trainer, self.settings["warm_start_calls"], seeds
+        )
 
     def reward(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
         """The ensemble-mean reward ``(M,)`` of ``(M, obs_dim)``, ``(M, act_dim)`` transitions."""
@@ -107,6 +155,7 @@ class AgentRewardLearner:
             "hidden_dim": r.hidden_dim, "loss": r.loss, "semantics": self.config.denoise.semantics,
             "last_accuracy": None if last is None else last.accuracy,
             "tau_lower": None if last is None else last.tau_lower,
+            "mixed_precision": bool(self.settings["mixed_precision"]), "warm_start": self.warm,
         }  # fmt: skip
 
 
@@ -167,3 +216,17 @@ class LabelSmoothing(AgentRewardLearner):
     """Label smoothing, r = 0.1 (the ``pebble-ls`` variant's reward learning)."""
 
     variant, description = "pebble-ls", "LS: PEBBLE + label smoothing, r = 0.1 (pebble-ls)"
+
+
+class RimeWarmStart(SelectingRewardLearner):
+    """Full RIME (the ``rime`` variant): the official warm start on the first session's states, then RIME."""
+
+    variant = "rime"
+    description = "RIME + warm start (official target) on the first session's states (rime)"
+
+
+class RimeWarmStartPaper(SelectingRewardLearner):
+    """Full RIME with the paper's warm-start target (``warm_start.target paper``)."""
+
+    variant, own = "rime", {"warm_start.target": "paper"}
+    description = "RIME + warm start (the paper's target) on the first session's states (rime)"

@@ -18,7 +18,8 @@ The record (``cell_dir/record.json``, written atomically when the cell ends; che
     metrics {agreement, agreement_clear, heldout_pairs, clear_pairs, spearman,
              detect_precision, detect_recall, flagged, flip_precision},
     sessions [{session, labels, seconds, agreement, agreement_clear, spearman}, ...],
-    seconds {total, fit, per_session (mean over the sessions that trained), scoring},
+    seconds {total, fit, per_session (mean over the sessions that trained), scoring, cpu (the process's
+             CPU seconds: what a loaded machine does not inflate as it does the wall-clock ones)},
     plan, learner_config, diagnostics, started, finished, environment
 
 A cell is cheap, so a killed one is run again from the start (nothing is continued).
@@ -93,8 +94,13 @@ class RewardPlan:
     """What every cell of a reward sweep shares.
 
     Attributes:
-        labels: Labels per cell (skipped ones count).
-        per_session: Labels per feedback session.
+        labels: Labels per cell (skipped ones count); unused with ``budget_steps``.
+        per_session: Labels per feedback session; unused with ``budget_steps``.
+        budget_steps: With a value, each cell asks the RL track's labels instead: those of its task's
+            protocol at its teacher's mistake rate, scaled to a run of this many env steps
+            (:meth:`pbrl_envs.Protocol.scaled`, as ``feedback.spread_budget`` does; the cpu preset's
+            runs are 120,000 steps: 1000 labels in sessions of 100 on Walker-walk at mistake 0.3), so
+            that a cell's learner meets the labels and sessions of the RL cell it predicts.
         heldout_pairs: Held-out pairs scored (fewer where the held-out pool has fewer).
         clear_gap: A held-out pair is clear when its true returns are this many held-out return stds apart.
         policies: The pools' policies (:mod:`~pbrl_envs.reward_track.pools`).
@@ -113,6 +119,7 @@ class RewardPlan:
 
     labels: int = 2000
     per_session: int = 100
+    budget_steps: int | None = None
     heldout_pairs: int = 5000
     clear_gap: float = 0.5
     policies: tuple[str, ...] = DEFAULT_POLICIES
@@ -136,12 +143,24 @@ class RewardPlan:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+        steps = self.budget_steps
+        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+            raise ValueError(f"budget_steps must be an int >= 1 or None, got {steps!r}")
         gap = self.clear_gap
         if isinstance(gap, bool) or not isinstance(gap, int | float) or not gap >= 0:
             raise ValueError(f"clear_gap must be a number >= 0, got {gap!r}")
         if not isinstance(self.preset, str) or not self.preset:
             raise ValueError(f"preset must be a non-empty string, got {self.preset!r}")
         self.pool_spec("Reacher")  # the pool fields' own checks
+
+    def schedule(self, task: str, eps_mistake: float) -> tuple[int, int]:
+        """``(labels, per_session)`` of a cell on ``task`` with a teacher of mistake rate ``eps_mistake``."""
+        if self.budget_steps is None:
+            return self.labels, self.per_session
+        from pbrl_envs import protocol_for
+
+        protocol = protocol_for(task, eps_mistake).scaled(self.budget_steps)
+        return protocol.total_feedback, protocol.feedback_per_session
 
     def pool_spec(self, task: str) -> PoolSpec:
         """The pool of ``task`` under this plan."""
@@ -164,17 +183,18 @@ def run_reward_cell(
         ValueError: A bad learner, teacher or pool (one line naming it), or a learner whose ``reward``
             or hooks return the wrong shape or NaN.
     """
-    started, start = utc_now(), time.perf_counter()
+    started, start, cpu = utc_now(), time.perf_counter(), time.process_time()
     cell_dir = Path(cell_dir)
     cell_dir.mkdir(parents=True, exist_ok=True)
     factory = load_learner(cell.learner, root)
     teacher = parse_teacher(cell.teacher)
     pool = load_pool(plan.pool_spec(cell.task), plan.cache, plan.snapshots)
-    pairs = training_pairs(pool, cell.teacher, cell.seed, plan.labels, plan.per_session)
+    labels, per_session = plan.schedule(cell.task, teacher.eps_mistake)
+    pairs = training_pairs(pool, cell.teacher, cell.seed, labels, per_session)
     held = heldout_pairs(pool, cell.seed, plan.heldout_pairs, plan.clear_gap)
     config = RewardLearnerConfig(
         cell.task, int(pool.obs.shape[-1]), int(pool.act.shape[-1]), int(pool.obs.shape[1]), cell.seed,
-        plan.labels, plan.per_session, plan.preset, dict(plan.overrides.get(cell.learner, {})), plan.threads,
+        labels, per_session, plan.preset, dict(plan.overrides.get(cell.learner, {})), plan.threads,
     )  # fmt: skip
     _set_threads(plan.threads)  # the learner's module may have imported torch
     learner = build(factory, cell.learner, config)
@@ -214,10 +234,11 @@ def run_reward_cell(
         "labels": {"asked": int(len(pairs.first)), "given": int(len(seen)),
                    "skipped": int(pairs.answer.skipped.sum()),
                    "corrupted": float(corrupted.mean()) if len(seen) else None,
-                   "sessions": pairs.sessions, "per_session": plan.per_session},
+                   "sessions": pairs.sessions, "per_session": per_session},
         "metrics": {**scores, **found},
         "sessions": sessions,
         "seconds": {"total": time.perf_counter() - start, "fit": fit, "scoring": scoring,
+                    "cpu": time.process_time() - cpu,
                     "per_session": float(np.mean(trained)) if trained else None},
         "plan": plan.to_dict(), "learner_config": dataclasses.asdict(config),
         "diagnostics": _diagnostics(learner, name), "started": started, "finished": utc_now(),

@@ -2,20 +2,21 @@ r"""``pbrl-bench reward``: the reward-learning track's sweep, its state, its rep
 
     pbrl-bench reward run --learners pebble,rime,examples/third_party_reward_learner.py:LinearBT \\
         --tasks Walker-walk,Hammer --teachers mistake0.1,mistake0.3 --seeds 0-4 --out results/DIR
-        [--labels 2000 --per-session 100 --heldout-pairs 5000 --clear-gap 0.5]
+        [--labels 2000 --per-session 100 | --budget-steps 120000] [--heldout-pairs 5000 --clear-gap 0.5]
         [--policies random,sac:3000,sac:8000,sac:20000 --episodes 6 --action-noise 0.3 --pool-seed 0]
         [--cache DIR] [--snapshots DIR] [--preset cpu] [--backend local|ray] [--workers N]
         [--set LEARNER:KEY=VALUE]
     pbrl-bench reward run --sweep benchmarks/sweeps/reward.toml   # the same, from a TOML file
     pbrl-bench reward status results/DIR
-    pbrl-bench reward report results/DIR
+    pbrl-bench reward report results/DIR [--rl RL_SWEEP_DIR ...] [--match LEARNER=ALGO]
     pbrl-bench reward list                                         # each learner, with its description
 
 A sweep file holds the ``run`` options' keys (``learners``, ``tasks``, ``teachers``, ``seeds``, ``labels``,
-``per_session``, ``heldout_pairs``, ``clear_gap``, ``policies``, ``episodes``, ``action_noise``,
-``pool_seed``, ``segment_length``, ``preset``, ``cache``, ``snapshots``, ``out``, ``backend``, ``workers``,
-``threads``, ``ray_address``, ``cpus_per_cell``) and the table ``[overrides.LEARNER]``; options given on
-the command line win over the file. Errors are one line, ``pbrl-bench reward: error: ...``, exit status 2.
+``per_session``, ``budget_steps``, ``heldout_pairs``, ``clear_gap``, ``policies``, ``episodes``,
+``action_noise``, ``pool_seed``, ``segment_length``, ``preset``, ``cache``, ``snapshots``, ``out``,
+``backend``, ``workers``, ``threads``, ``ray_address``, ``cpus_per_cell``) and the table
+``[overrides.LEARNER]``; options given on the command line win over the file. Errors are one line,
+``pbrl-bench reward: error: ...``, exit status 2.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ from pbrl_envs.benchmark.cli import _csv, _load_toml, by_full_name, list_entries
 from pbrl_envs.benchmark.settings import check_settings, int_at_least
 
 _PLAN_KEYS = {
-    "labels", "per_session", "heldout_pairs", "clear_gap", "policies", "episodes", "action_noise",
+    "labels", "per_session", "budget_steps", "heldout_pairs", "clear_gap", "policies", "episodes",
+    "action_noise",
     "pool_seed", "segment_length", "preset", "threads", "cache", "snapshots",
 }  # fmt: skip
 _RUN_KEYS = _PLAN_KEYS | {
@@ -54,6 +56,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--seeds", help="e.g. 0-4 or 0,2,7")
     for name, kind, what in (
         ("labels", int, "labels per cell (default 2000)"), ("per-session", int, "labels per session (100)"),
+        ("budget-steps", int, "labels of the RL track: the protocol's for a run this long (cpu: 120000)"),
         ("heldout-pairs", int, "held-out pairs scored (5000)"),
         ("clear-gap", float, "clear pairs' gap in held-out return stds (0.5)"),
         ("episodes", int, "pool episodes per policy (6)"), ("action-noise", float, "pool action noise (0.3)"),
@@ -74,6 +77,10 @@ def _parser() -> argparse.ArgumentParser:
     report = commands.add_parser("report", help="write report.md and agreement_vs_noise.png")
     report.add_argument("out", type=Path, metavar="OUT")
     report.add_argument("--seed", type=int, default=0, help="seed of the bootstrap")
+    report.add_argument("--rl", action="append", default=[], type=Path, metavar="DIR",
+                        help="an RL sweep folder to rank-correlate with (repeatable)")  # fmt: skip
+    report.add_argument("--match", action="append", default=[], metavar="LEARNER=ALGO",
+                        help="a learner's RL algorithm (repeatable; e.g. rime=rime-no-ws)")  # fmt: skip
     commands.add_parser("list", help="the registered reward learners")
     return parser
 
@@ -88,6 +95,7 @@ def _checks() -> dict[str, Any]:
         return None if ok else "a non-empty list of names (or one comma-separated string)"
 
     return {"labels": int_at_least(1), "per_session": int_at_least(1), "heldout_pairs": int_at_least(1),
+            "budget_steps": int_at_least(1),
             "episodes": int_at_least(3), "pool_seed": int_at_least(0), "segment_length": int_at_least(1),
             "clear_gap": share, "action_noise": share, "learners": names, "tasks": names, "teachers": names,
             "policies": names}  # fmt: skip
@@ -169,13 +177,19 @@ def _status(out: Path) -> int:
     return 0
 
 
-def _report(out: Path, seed: int) -> int:
+def _report(args: argparse.Namespace) -> int:
     from pbrl_envs.reward_track.records import read_records
     from pbrl_envs.reward_track.report import write_report
 
-    for record, problem in read_records(out)[1].items():
+    match = {}
+    for item in args.match:
+        learner, equals, algo = item.partition("=")
+        if not equals or not learner.strip() or not algo.strip():
+            raise ValueError(f"--match {item!r}: give LEARNER=ALGO, e.g. rime=rime-no-ws")
+        match[learner.strip()] = algo.strip()
+    for record, problem in read_records(args.out)[1].items():
         print(f"pbrl-bench reward: left out {record}: {problem}", file=sys.stderr)
-    print(f"wrote {write_report(out, seed=seed)}")
+    print(f"wrote {write_report(args.out, seed=args.seed, rl=args.rl, match=match)}")
     return 0
 
 
@@ -194,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "status":
             return _status(args.out)
         if args.command == "report":
-            return _report(args.out, args.seed)
+            return _report(args)
         return _list()
     except (ValueError, FileNotFoundError) as error:
         print(f"pbrl-bench reward: error: {error}", file=sys.stderr)

@@ -34,12 +34,21 @@ Groups = Mapping[tuple[str, str, str], Sequence[Mapping[str, Any]]]
 """Records by ``(task, teacher, learner)``, each list ordered by seed."""
 
 
-def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Path:
+def write_report(
+    out: str | Path, seed: int = 0, repetitions: int = 2000, rl: Sequence[str | Path] = (),
+    match: Mapping[str, str] | None = None,
+) -> Path:  # fmt: skip
     """Write ``out/report.md`` and ``out/agreement_vs_noise.png``; returns the report's path.
+
+    With ``rl`` (RL sweep folders), the report ends with the prediction analysis
+    (:mod:`pbrl_envs.reward_track.predict`): the reward track's ranking of the learners against the RL
+    track's final returns of their algorithms (``match``: learner -> algorithm, added to
+    :data:`~pbrl_envs.reward_track.predict.DEFAULT_MATCH`).
 
     Raises:
         FileNotFoundError: ``out`` holds no finished reward cell.
-        ValueError: ``seed`` is not an int >= 0 or ``repetitions`` not one >= 1.
+        ValueError: ``seed`` is not an int >= 0 or ``repetitions`` not one >= 1, or an ``rl`` folder
+            holds no RL sweep.
     """
     for name, value, low in (("seed", seed, 0), ("repetitions", repetitions, 1)):
         if (allowed := int_at_least(low)(value)) is not None:
@@ -48,6 +57,7 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
     records, left_out = read_records(out)
     if not records:
         raise FileNotFoundError(f"{out} holds no finished reward cell (cells/*/record.json)")
+    prediction = _prediction(records, rl, match, seed, repetitions)
     names = display_names(_learner_order(out, records))
     records = [{**r, "cell": {**r["cell"], "learner": names[r["cell"]["learner"]]}} for r in records]
     groups = group(records)
@@ -73,6 +83,7 @@ def write_report(out: str | Path, seed: int = 0, repetitions: int = 2000) -> Pat
 
     plot_agreement_vs_noise(groups, learners, out / "agreement_vs_noise.png")
     lines += ["## Figure", "", "![held-out agreement against noise rate](agreement_vs_noise.png)", ""]
+    lines += prediction
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -84,6 +95,21 @@ def group(records: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str, str], li
     for r in sorted(records, key=lambda r: r["cell"]["seed"]):
         groups[(r["cell"]["task"], r["teacher"], r["cell"]["learner"])].append(r)
     return dict(groups)
+
+
+def _prediction(
+    records: Sequence[Mapping[str, Any]], rl: Sequence[str | Path], match: Mapping[str, str] | None,
+    seed: int, repetitions: int,
+) -> list[str]:  # fmt: skip
+    """The prediction section's lines (none without ``rl``), on the learners' full names."""
+    if not rl:
+        return []
+    from pbrl_envs.reward_track import predict
+
+    matched = {**predict.DEFAULT_MATCH, **(match or {})}
+    finals = predict.rl_finals(rl, matched)
+    found = predict.correlate(predict.track_values(records), finals, seed, repetitions)
+    return predict.prediction_section(found, rl, "held-out agreement")
 
 
 def _learner_order(out: Path, records: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -222,7 +222,8 @@ def test_the_reference_learners_train_exactly_what_the_agent_trains():
     from rime_agent.reward_training import build_reward_learner
 
     config = RewardLearnerConfig("Reacher", obs_dim=3, act_dim=2, segment_length=5, seed=7, labels=16,
-                                 per_session=8, preset="smoke")  # fmt: skip
+                                 per_session=8, preset="smoke",
+                                 overrides={"mixed_precision": False})  # fmt: skip
     rng = np.random.default_rng(0)
     o, a = rng.normal(size=(2, 8, 5, 3)).astype(np.float32), rng.normal(size=(2, 8, 5, 2)).astype(np.float32)
     labels = rng.integers(0, 2, 8).astype(np.float32)

@@ -1,0 +1,87 @@
+"""The reference learners' track settings: mixed precision, and RIME's warm start on the first session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pbrl_envs import RewardLearnerConfig
+
+
+def _config(**overrides) -> RewardLearnerConfig:
+    return RewardLearnerConfig("Reacher", obs_dim=3, act_dim=2, segment_length=5, seed=7, labels=16,
+                               per_session=8, preset="smoke", overrides=overrides)  # fmt: skip
+
+
+def _session(seed: int = 0):
+    rng = np.random.default_rng(seed)
+    o, a = rng.normal(size=(2, 8, 5, 3)).astype(np.float32), rng.normal(size=(2, 8, 5, 2)).astype(np.float32)
+    return o[0], a[0], o[1], a[1], rng.integers(0, 2, 8).astype(np.float32)
+
+
+def test_mixed_precision_trains_in_bf16_and_scores_in_float32():
+    from rime_agent.reward_learners import Pebble
+    from rime_agent.reward_mixed_precision import MixedPrecisionEnsemble
+    from rime_agent.reward_model import RewardEnsemble
+
+    mixed, full = Pebble(_config(mixed_precision=True)), Pebble(_config(mixed_precision=False))
+    assert type(mixed.model) is MixedPrecisionEnsemble and type(full.model) is RewardEnsemble
+    for a, b in zip(mixed.model.parameters(), full.model.parameters(), strict=True):
+        assert torch.equal(a, b)  # the same initial weights: only the training passes differ
+    obs = torch.randn(4, 5, 3)
+    act = torch.randn(4, 5, 2)
+    assert not torch.equal(mixed.model(obs, act), full.model(obs, act))  # bf16 layers
+    mixed.fit_session(*_session())
+    full.fit_session(*_session())
+    flat_o, flat_a = obs.reshape(-1, 3).numpy(), act.reshape(-1, 2).numpy()
+    predicted = mixed.reward(flat_o, flat_a)
+    plain = RewardEnsemble(3, 2, mixed.config.reward.ensemble_size, mixed.config.reward.hidden_dim,
+                           mixed.config.reward.hidden_layers)  # fmt: skip
+    plain.load_state_dict(mixed.model.state_dict())
+    np.testing.assert_array_equal(predicted, plain.predict_rewards(flat_o, flat_a))  # scored in float32
+    assert not np.array_equal(predicted, full.reward(flat_o, flat_a))
+    assert mixed.diagnostics()["mixed_precision"] and not full.diagnostics()["mixed_precision"]
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [({"mixed_precision": "yes"}, "mixed_precision must be auto, true or false, got 'yes'"),
+     ({"warm_start_calls": 0}, "warm_start_calls must be an int >= 1, got 0")],
+)  # fmt: skip
+def test_a_bad_track_setting_is_one_line(overrides, message):
+    from rime_agent.reward_learners import RimeWarmStart
+
+    with pytest.raises(ValueError, match=f"^{message}$"):
+        RimeWarmStart(_config(**overrides))
+
+
+def test_rime_ws_warm_starts_once_on_the_first_sessions_distinct_segments(monkeypatch):
+    import rime_agent.pool_warm_start as pool_warm_start
+    from rime_agent.reward_learners import Rime, RimeWarmStart, RimeWarmStartPaper
+
+    seen = []
+    real = pool_warm_start.warm_start_on_segments
+
+    def spy(obs, act, config, trainer, calls, seeds):
+        seen.append((obs.shape, calls, config.warm_start.target))
+        return real(obs, act, config, trainer, calls, seeds)
+
+    monkeypatch.setattr(pool_warm_start, "warm_start_on_segments", spy)
+    settings = {"warm_start_calls": 5, "sac.batch_size": 8, "warm_start.batch_size": 8}
+    o0, a0, o1, a1, labels = _session()
+    o1[:2], a1[:2] = o0[:2], a0[:2]  # two segments in two pairs each: 14 distinct segments
+    learner = RimeWarmStart(_config(**settings))
+    learner.fit_session(o0, a0, o1, a1, labels)
+    learner.fit_session(*_session(1))
+    assert seen == [((14, 5, 3), 5, "official")]  # once, before the first session's training
+    warm = learner.diagnostics()["warm_start"]
+    assert warm["ws_reward_count"] == 5 * 8 and np.isfinite(warm["ws_loss_last"])
+    again = RimeWarmStart(_config(**settings))
+    again.fit_session(o0, a0, o1, a1, labels)
+    assert again.diagnostics()["warm_start"] == learner.diagnostics()["warm_start"]  # seeded
+    RimeWarmStartPaper(_config(**settings)).fit_session(o0, a0, o1, a1, labels)
+    assert seen[-1][2] == "paper"
+    plain = Rime(_config(**settings))
+    plain.fit_session(o0, a0, o1, a1, labels)
+    assert plain.diagnostics()["warm_start"] is None and len(seen) == 3
