@@ -7,6 +7,11 @@ evaluation and checkpoints are off in both. SAC is trained
 with SB3's own ``learn`` on ``gym.make(id, reveal_reward=True)`` (the true reward, not PbRL). RIME's time
 is broken down into its parts (k-NN entropy, warm start, reward training, relabelling, queries, SAC).
 
+With ``--before TREE`` a third process at the same time runs RIME from another checkout (e.g. a git
+worktree of the parent commit, ``git worktree add --detach /tmp/before HEAD~1``), with that checkout's
+own code and schedule, and the result gives both ratios and both breakdowns: a before/after comparison
+from one run, under the same load.
+
 With ``--steps`` below the preset's run length the schedule is scaled down in proportion (pre-training
 steps and the label budget; sessions stay ``feedback.per_session`` labels), so that every phase still
 happens; the ratio of such a short run is an indication only: pre-training weighs more in it.
@@ -14,6 +19,7 @@ happens; the ratio of such a short run is an indication only: pre-training weigh
     python benchmarks/agent_overhead.py --steps 120000            # the cpu preset's full run (~1.5 h)
     python benchmarks/agent_overhead.py --steps 120000 --parallel --threads 1   # the same, ~50 min, 2 cores
     python benchmarks/agent_overhead.py --steps 4000 --out benchmarks/results/agent_overhead.json
+    python benchmarks/agent_overhead.py --steps 20000 --parallel --threads 1 --before /tmp/before
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -89,6 +97,48 @@ def time_sac(env_id: str, config: RIMEConfig, seed: int, threads: int | None = N
     return time.perf_counter() - start
 
 
+_BEFORE = """
+import importlib.util, json, sys
+import torch
+tree, env, preset, algo, steps, seed, threads = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4], *map(
+    int, sys.argv[5:8])
+sys.path.insert(0, tree)
+spec = importlib.util.spec_from_file_location("overhead_before", tree + "/benchmarks/agent_overhead.py")
+module = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(module)
+import rime_agent
+assert rime_agent.__file__.startswith(tree), rime_agent.__file__
+if threads:
+    torch.set_num_threads(threads)
+seconds, agent = module.time_rime(env, module.scaled_config(env, preset, algo, steps), seed)
+parts = module.time_parts(agent.timers.state_dict())
+parts["loop_and_other"] = seconds - sum(parts.values())
+print(json.dumps({"rime_seconds": seconds, "parts_seconds": parts, "sessions": agent.sessions,
+                  "labels": agent.pbrl.feedback_used}))
+"""
+"""Runs in a subprocess in ``--before``'s checkout: its RIME, timed by its own benchmark functions."""
+
+
+def start_before(
+    tree: Path, env_id: str, preset: str, algo: str, steps: int, seed: int, threads: int | None
+) -> subprocess.Popen[str]:
+    """Start the ``--before`` checkout's RIME run in a subprocess (``_BEFORE``); returns the process."""
+    tree = tree.resolve()
+    argv = [str(tree), env_id, preset, algo, str(steps), str(seed), str(threads or 0)]
+    environment = {**os.environ, "PYTHONPATH": str(tree)}
+    return subprocess.Popen([sys.executable, "-c", _BEFORE, *argv], cwd=tree, env=environment,
+                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+
+
+def print_parts(name: str, seconds: float, sac_seconds: float, parts: dict[str, float]) -> None:
+    """A run's seconds, ratio to SAC and where its time went."""
+    ratio = seconds / sac_seconds
+    print(f"  {name:<9} {seconds:8.1f} s   ratio {ratio:.3f} (target <= {OVERHEAD_TARGET})")
+    print(f"  where the {name} run's time went:")
+    for part, part_seconds in parts.items():
+        print(f"    {part:<26} {part_seconds:8.2f} s  {100 * part_seconds / seconds:5.1f} %")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="PbRL/Walker-walk-mistake0.3-v0")
@@ -98,12 +148,23 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--parallel", action="store_true", help="run SAC in a second process meanwhile")
+    parser.add_argument(
+        "--before",
+        type=Path,
+        default=None,
+        help="a checkout whose RIME runs in a third process at the same time (before/after)",
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the results as JSON")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
 
     config = scaled_config(args.env, args.preset, args.algo, args.steps)
+    before = None
+    if args.before is not None:
+        before = start_before(
+            args.before, args.env, args.preset, args.algo, args.steps, args.seed, args.threads
+        )
     if args.parallel:
         with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
             sac_future = pool.submit(time_sac, args.env, config, args.seed, args.threads)
@@ -114,6 +175,12 @@ def main() -> None:
         sac_seconds = time_sac(args.env, agent.config, args.seed, args.threads)
     parts = time_parts(agent.timers.state_dict())
     parts["loop_and_other"] = rime_seconds - sum(parts.values())
+    before_result = None
+    if before is not None:
+        out, _ = before.communicate()
+        if before.returncode:
+            raise SystemExit(f"the --before run failed (exit {before.returncode})")
+        before_result = json.loads(out.strip().splitlines()[-1])
 
     print(f"{args.algo} vs SB3 SAC on the true reward: {args.env}, preset {args.preset}, {args.steps} steps")
     print(
@@ -122,11 +189,10 @@ def main() -> None:
         f"{torch.get_num_threads()}, {'in parallel' if args.parallel else 'one after the other'}"
     )
     print(f"  SB3 SAC   {sac_seconds:8.1f} s")
-    ratio = rime_seconds / sac_seconds
-    print(f"  {args.algo:<9} {rime_seconds:8.1f} s   ratio {ratio:.3f} (target <= {OVERHEAD_TARGET})")
-    print("  where the RIME run's time went:")
-    for name, seconds in parts.items():
-        print(f"    {name:<26} {seconds:8.2f} s  {100 * seconds / rime_seconds:5.1f} %")
+    print_parts(args.algo, rime_seconds, sac_seconds, parts)
+    if before_result is not None:
+        print(f"  --before {args.before} at the same time:")
+        print_parts("before", before_result["rime_seconds"], sac_seconds, before_result["parts_seconds"])
     if args.out is not None:
         result = {
             "command": "python benchmarks/agent_overhead.py " + " ".join(sys.argv[1:]),
@@ -135,6 +201,9 @@ def main() -> None:
             "rime_seconds": rime_seconds, "ratio": rime_seconds / sac_seconds, "parts_seconds": parts,
             "sessions": agent.sessions, "labels": agent.pbrl.feedback_used,
         }  # fmt: skip
+        if before_result is not None:
+            before_result["ratio"] = before_result["rime_seconds"] / sac_seconds
+            result["before"] = {"tree": str(args.before), **before_result}
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")
 

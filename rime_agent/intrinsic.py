@@ -39,14 +39,40 @@ def knn_distance(queries: torch.Tensor, states: torch.Tensor, k: int, chunk: int
     """
     if states.shape[0] <= k:
         raise ValueError(f"need more than k={k} states for the k-NN distance, got {states.shape[0]}")
+    return smallest_distances(queries, states, k + 1, chunk)[:, k]
+
+
+def smallest_distances(
+    queries: torch.Tensor, states: torch.Tensor, width: int, chunk: int, exact: bool = False
+) -> torch.Tensor:
+    """The ``width`` smallest distances ``(B, width)``, ascending, from each query to ``states``.
+
+    ``states`` is taken ``chunk`` rows at a time, keeping a running top-``width``. The distances are
+    ``torch.cdist``'s, by a matrix product (``|x|^2 + |y|^2 - 2 x.y``), or with ``exact`` each one from
+    its two rows alone (:func:`pair_distances`).
+    """
     best: torch.Tensor | None = None
     for start in range(0, states.shape[0], chunk):
-        block = torch.cdist(queries, states[start : start + chunk])
+        block = (
+            pair_distances(queries, states[start : start + chunk])
+            if exact
+            else torch.cdist(queries, states[start : start + chunk])
+        )
         if best is not None:
             block = torch.cat([best, block], dim=1)
-        best = block.topk(min(k + 1, block.shape[1]), dim=1, largest=False).values
+        best = block.topk(min(width, block.shape[1]), dim=1, largest=False).values
     assert best is not None
-    return best[:, k]
+    return best
+
+
+def pair_distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Euclidean distances ``(A, B)`` of rows ``(A, d)`` and ``(B, d)``, ``sqrt(sum((x - y)^2))`` each.
+
+    Without the matrix product that ``torch.cdist`` uses for more than 25 rows, each distance is a
+    function of its two rows alone, whatever the shapes around them: ``d(x, y)`` is the same float in any
+    call, and equals ``d(y, x)``.
+    """
+    return torch.cdist(a, b, compute_mode="donot_use_mm_for_euclid_dist")
 
 
 class RunningMeanStd:
@@ -154,7 +180,10 @@ class StateEntropyReward:
 
     def entropy(self, observations: torch.Tensor, all_observations: torch.Tensor) -> torch.Tensor:
         """The k-NN entropy estimate ``(B,)`` of a batch ``(B, obs_dim)`` (no statistics updated)."""
-        distance = knn_distance(observations, all_observations, self.k, self.chunk)
+        return self.of_distance(knn_distance(observations, all_observations, self.k, self.chunk))
+
+    def of_distance(self, distance: torch.Tensor) -> torch.Tensor:
+        """The entropy estimate of k-th neighbour distances ``distance``: their log, or themselves."""
         return torch.log(distance.clamp_min(1e-6)) if self.log_distance else distance
 
     def __call__(self, observations: torch.Tensor, all_observations: torch.Tensor) -> torch.Tensor:
@@ -169,7 +198,11 @@ class StateEntropyReward:
 
         Its own k-NN, normalised by the statistics of SAC's batches, which it leaves as they are.
         """
-        return official_target(self.entropy(observations, all_observations), self.stats, self.low, self.high)
+        return self.target_of_distance(knn_distance(observations, all_observations, self.k, self.chunk))
+
+    def target_of_distance(self, distance: torch.Tensor) -> torch.Tensor:
+        """:meth:`target` of a fresh batch whose k-th neighbour distances are ``distance`` ``(B,)``."""
+        return official_target(self.of_distance(distance), self.stats, self.low, self.high)
 
     def state_dict(self) -> dict[str, Any]:
         """The running statistics and the range seen."""

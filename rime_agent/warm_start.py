@@ -6,7 +6,10 @@ Two targets (``warm_start.target``), both run after each SAC gradient step of pr
   steps, each on a fresh replay batch of ``batch_size`` rows (SAC's batch) with its own k-NN against the
   whole buffer, of the members' summed MSE to :func:`rime_agent.intrinsic.official_target`, normalised
   by the statistics of SAC's batches. Its amplitude is about 2.5x smaller than the paper's target on
-  Button-press, so the warm-started model's return differences rarely exceed tau_upper.
+  Button-press, so the warm-started model's return differences rarely exceed tau_upper. The batches'
+  k-NN distances are looked up in a :class:`rime_agent.intrinsic_cache.BufferKNN` kept up to date with
+  the buffer (the same distances up to float rounding, without a ``(batch, N)`` distance matrix and its
+  top-k per batch); ``cached_knn=False`` computes each batch's own (the code before the cache).
 - ``paper`` (Algorithm 1): one step of half the MSE on SAC's own batch and the reward SAC received,
   ``clip((x - mean) / (3 std), -1, 1)``.
 
@@ -45,6 +48,7 @@ import torch
 
 from rime_agent.buffer import PbRLReplayBuffer
 from rime_agent.intrinsic import StateEntropyReward
+from rime_agent.intrinsic_cache import BufferKNN
 from rime_agent.reward_training import RewardTrainer
 
 if TYPE_CHECKING:
@@ -60,6 +64,9 @@ class WarmStart:
         intrinsic: SAC's k-NN reward, whose running statistics normalise the official target.
         buffer: The replay buffer the fresh batches are drawn from.
         rng: Draws the fresh batches' rows (its own stream, so SAC's batches are unchanged).
+        cached_knn: Look the fresh batches' k-NN distances up in a :class:`BufferKNN` while the buffer
+            has not wrapped (else, and with ``False``, each batch's own
+            :func:`rime_agent.intrinsic.knn_distance`).
     """
 
     def __init__(
@@ -69,9 +76,11 @@ class WarmStart:
         intrinsic: StateEntropyReward,
         buffer: PbRLReplayBuffer,
         rng: np.random.Generator,
+        cached_knn: bool = True,
     ) -> None:
         self.config, self.trainer, self.intrinsic = config, trainer, intrinsic
         self.buffer, self.rng = buffer, rng
+        self.knn = BufferKNN(intrinsic.k, intrinsic.chunk) if cached_knn else None
         self.updates = int(config.updates or 1)
         self.batch_size = config.batch_size
 
@@ -87,12 +96,19 @@ class WarmStart:
             return self.trainer.warm_start_step(obs, actions, sac_reward, scale=0.5)
         stored = torch.as_tensor(self.buffer.observations[: len(self.buffer), 0], device=obs.device)
         size = self.batch_size or len(obs)
+        knn = None if self.knn is None or self.buffer.full else self.knn
+        if knn is not None:
+            knn.sync(stored)  # the rows appended since the last step
         losses = []
         for _ in range(self.updates):
             rows = self.rng.integers(0, len(self.buffer), size=size)
-            fresh_obs = stored[torch.from_numpy(rows).to(stored.device)]
+            index = torch.from_numpy(rows).to(stored.device)
+            fresh_obs = stored[index]
             fresh_act = torch.as_tensor(self.buffer.actions[rows, 0], device=obs.device)
-            target = self.intrinsic.target(fresh_obs, stored)
+            if knn is None:
+                target = self.intrinsic.target(fresh_obs, stored)
+            else:
+                target = self.intrinsic.target_of_distance(knn.distances(index))
             losses.append(self.trainer.warm_start_step(fresh_obs, fresh_act, target, scale=1.0))
         return float(np.mean(losses))
 
@@ -101,5 +117,7 @@ class WarmStart:
         return {"rng": json.dumps(self.rng.bit_generator.state)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore :meth:`state_dict`."""
+        """Restore :meth:`state_dict` (the k-NN lists are rebuilt from the buffer at the next step)."""
         self.rng.bit_generator.state = json.loads(state["rng"])
+        if self.knn is not None:
+            self.knn.reset()

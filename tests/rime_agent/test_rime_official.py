@@ -17,7 +17,14 @@ from rime_agent import RIME, RIMEConfig
 from rime_agent.buffer import PbRLReplayBuffer
 from rime_agent.config import WarmStartConfig
 from rime_agent.denoise import Discriminator
-from rime_agent.intrinsic import RunningMeanStd, StateEntropyReward, knn_distance, normalise, official_target
+from rime_agent.intrinsic import (
+    RunningMeanStd,
+    StateEntropyReward,
+    knn_distance,
+    normalise,
+    official_target,
+    smallest_distances,
+)
 from rime_agent.preferences import PreferenceDataset
 from rime_agent.presets import resolve
 from rime_agent.reward_model import RewardEnsemble
@@ -69,7 +76,8 @@ def tiny_buffer(rows: int = 40, dim: int = 3) -> PbRLReplayBuffer:
     return buf
 
 
-def test_the_official_warm_start_takes_its_steps_on_fresh_batches_with_the_summed_mse():
+@pytest.mark.parametrize("cached_knn", [True, False])
+def test_the_official_warm_start_takes_its_steps_on_fresh_batches_with_the_summed_mse(cached_knn):
     buf = tiny_buffer()
     config = RIMEConfig(warm_start=WarmStartConfig(updates=5, batch_size=16))
     _, trainer = build_reward_learner(config, 3, 3, torch.Generator().manual_seed(0))
@@ -85,12 +93,18 @@ def test_the_official_warm_start_takes_its_steps_on_fresh_batches_with_the_summe
         return step(obs, act, target, scale)
 
     trainer.warm_start_step = recorded  # type: ignore[method-assign]
-    warm = WarmStart(config.warm_start, trainer, intrinsic, buf, np.random.default_rng(3))
+    warm = WarmStart(config.warm_start, trainer, intrinsic, buf, np.random.default_rng(3), cached_knn)
     warm.step(sac_obs, sac_act, sac_reward)
     assert len(calls) == 5 and all(len(obs) == 16 and scale == 1.0 for obs, _, scale in calls)
     rows = np.random.default_rng(3).integers(0, 40, size=16)  # the first fresh batch: its own stream
     assert torch.equal(calls[0][0], stored[rows])
-    assert calls[0][1].tolist() == pytest.approx(intrinsic.target(stored[rows], stored).tolist())
+    if cached_knn:  # the k-NN lists' distances, each from its two rows (rime_agent.intrinsic_cache)
+        distance = smallest_distances(stored[rows], stored, intrinsic.k + 1, intrinsic.chunk, exact=True)
+        expected = intrinsic.target_of_distance(distance[:, intrinsic.k])
+    else:
+        expected = intrinsic.target(stored[rows], stored)
+    assert calls[0][1].tolist() == pytest.approx(expected.tolist())
+    assert calls[0][1].tolist() == pytest.approx(intrinsic.target(stored[rows], stored).tolist(), rel=1e-5)
     assert not torch.equal(calls[0][0], calls[1][0])  # each step its own batch
 
     calls.clear()
