@@ -31,6 +31,8 @@ from pbrl_envs.registration import ENV_VERSION, env_id, register_envs
 from pbrl_envs.reward_track import RewardLearner, RewardLearnerConfig
 from pbrl_envs.suites import PAPER_TASKS, TASKS, TaskSpec
 from pbrl_envs.teachers import PAPER_TEACHER_GRID, Labels, ScriptedTeacher, TeacherConfig, make_teacher
+from pbrl_envs.teachers.aggregate import aggregate as aggregate_labels
+from pbrl_envs.teachers.crowd import CrowdConfig, CrowdTeacher
 from pbrl_envs.vector import call_each, query_each
 
 __version__ = "0.1.0"
@@ -38,6 +40,8 @@ __version__ = "0.1.0"
 __all__ = [
     "__version__",
     "AlgorithmConfig",
+    "CrowdConfig",
+    "CrowdTeacher",
     "ENV_VERSION",
     "METRICS",
     "PAPER_TASKS",
@@ -58,6 +62,7 @@ __all__ = [
     "StatefulWrapper",
     "TaskSpec",
     "TeacherConfig",
+    "aggregate_labels",
     "atomic_path",
     "bar_wanted",
     "call_each",

@@ -34,7 +34,7 @@ from pbrl_envs.protocol import Protocol
 from pbrl_envs.registration import env_id
 from pbrl_envs.suites import TaskSpec
 from pbrl_envs.suites.simulator import Simulator, make_simulator
-from pbrl_envs.teachers import ScriptedTeacher, TeacherConfig
+from pbrl_envs.teachers import CrowdConfig, TeacherConfig, make_teacher
 
 if TYPE_CHECKING:
     from pbrl_envs.human.teacher import HumanConfig, HumanTeacher
@@ -64,9 +64,11 @@ class PbRLEnv(QueryMixin, SavingMixin, gym.Env[np.ndarray, np.ndarray]):
 
     Args:
         task: A task name from :func:`pbrl_envs.tasks`, e.g. ``"Walker-walk"``.
-        teacher: A teacher spec (``"oracle"``, ``"mistake0.3"``, ``"mistake0.1_skip0.1"``) or config, or
-            ``"human"``: people label clips of the segments (:mod:`pbrl_envs.human`); the log's rational
-            labels then come from the true reward, so a human's error rate can be measured.
+        teacher: A teacher spec (``"oracle"``, ``"mistake0.3"``, ``"mistake0.1_skip0.1"``) or config, a
+            crowd (``"crowdmixed_k3"``, a :class:`pbrl_envs.CrowdConfig`: each pair labelled by ``k``
+            members, each label charged), or ``"human"``: people label clips of the segments
+            (:mod:`pbrl_envs.human`); the log's rational labels then come from the true reward, so a
+            human's error rate can be measured.
         segment_length: Steps per queried segment (default: the task's, 50 for the paper's tasks).
         episode_length: Truncate episodes earlier than the task's native length. Use this rather than
             ``gym.make(max_episode_steps=...)``, whose ``TimeLimit`` would end episodes behind the env's back.
@@ -100,7 +102,7 @@ class PbRLEnv(QueryMixin, SavingMixin, gym.Env[np.ndarray, np.ndarray]):
     def __init__(
         self,
         task: str,
-        teacher: str | TeacherConfig = "oracle",
+        teacher: str | TeacherConfig | CrowdConfig = "oracle",
         *,
         segment_length: int | None = None,
         episode_length: int | None = None,
@@ -119,7 +121,8 @@ class PbRLEnv(QueryMixin, SavingMixin, gym.Env[np.ndarray, np.ndarray]):
         if human is not None and not is_human:
             raise ValueError(f"human= settings need teacher='human', not teacher={teacher!r}")
         self.teacher_config = _teacher_config(teacher)
-        """The scripted teacher's config (the oracle, which gives the rational labels, for ``human``)."""
+        """The scripted teacher's or crowd's config (the oracle, which gives the rational labels, for
+        ``human``)."""
         self.episode_length = _positive_int(
             self.task.episode_length if episode_length is None else episode_length, "episode_length"
         )
@@ -181,7 +184,7 @@ class PbRLEnv(QueryMixin, SavingMixin, gym.Env[np.ndarray, np.ndarray]):
             )
         else:
             teacher_seed = int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
-        self._teacher = ScriptedTeacher(self.teacher_config, seed=teacher_seed)
+        self._teacher = make_teacher(self.teacher_config, seed=teacher_seed)
         self.teacher_seed = teacher_seed
         """The seed the teacher's noise is keyed on in this run."""
         self._history.restart()

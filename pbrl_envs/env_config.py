@@ -17,7 +17,7 @@ import numpy as np
 from pbrl_envs.protocol import Protocol, protocol_for
 from pbrl_envs.registration import ENTRY_POINT
 from pbrl_envs.suites import TASKS, TaskSpec
-from pbrl_envs.teachers import TeacherConfig
+from pbrl_envs.teachers import CrowdConfig, TeacherConfig, parse_spec
 
 HUMAN_TEACHER = "human"
 """The teacher name of people labelling in ``pbrl-label serve`` instead of a script."""
@@ -54,16 +54,16 @@ def env_protocol(env_id: str, **make_kwargs: Any) -> Protocol:
     )
 
 
-def _teacher_config(teacher: str | TeacherConfig) -> TeacherConfig:
-    """The scripted teacher's config (the oracle, which gives the rational labels, for ``human``)."""
+def _teacher_config(teacher: str | TeacherConfig | CrowdConfig) -> TeacherConfig | CrowdConfig:
+    """The scripted teacher's or crowd's config; for ``human`` the oracle, which gives the rational labels."""
     if teacher == HUMAN_TEACHER:
         return TeacherConfig()
-    return teacher if isinstance(teacher, TeacherConfig) else TeacherConfig.parse(teacher)
+    return parse_spec(teacher)
 
 
 def _protocol(
     task: TaskSpec,
-    teacher: TeacherConfig,
+    teacher: TeacherConfig | CrowdConfig,
     protocol: Protocol | Mapping[str, Any] | None,
     feedback_budget: int | None,
 ) -> Protocol:

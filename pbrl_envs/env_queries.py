@@ -15,7 +15,7 @@ import numpy as np
 
 from pbrl_envs.feedback import Feedback, FeedbackBudgetExceeded, FeedbackLog
 from pbrl_envs.history import History, Segment
-from pbrl_envs.teachers import Labels, ScriptedTeacher
+from pbrl_envs.teachers import CrowdConfig, CrowdLabels, CrowdTeacher, Labels, ScriptedTeacher, TeacherConfig
 
 if TYPE_CHECKING:
     from pbrl_envs.human.teacher import HumanTeacher
@@ -32,14 +32,20 @@ class QueryMixin:
     segment_length: int
     protocol: Protocol
     human: HumanTeacher | None
+    teacher_config: TeacherConfig | CrowdConfig
     _history: History
-    _teacher: ScriptedTeacher
+    _teacher: ScriptedTeacher | CrowdTeacher
     _recent: deque[tuple[float, int]]
     _feedback_used: int
     _feedback_refused: int
     _log_chunks: list[FeedbackLog]
     _log_cache: FeedbackLog | None
     _answered: dict[tuple[int, int], int]
+
+    @property
+    def labels_per_pair(self) -> int:
+        """Labels each asked pair gets, and costs: a crowd's redundancy ``k``, else 1."""
+        return self.teacher_config.redundancy if isinstance(self.teacher_config, CrowdConfig) else 1
 
     @property
     def feedback_left(self) -> int:
@@ -71,13 +77,18 @@ class QueryMixin:
 
         Each start is the step id of a segment's first transition; the segment's ``segment_length`` steps
         must all have been taken, still be held, and lie inside one episode. The same pair always gets the
-        same answer (mirrored when swapped), because the noise is keyed on (teacher seed, pair). Every pair
+        same answer (mirrored when swapped), because the noise is keyed on (teacher seed, pair). Every label
         costs one unit of budget, skipped ones too. A query that fails charges nothing.
+
+        A crowd teacher with redundancy ``k`` (:attr:`labels_per_pair`) answers each pair with ``k`` labels
+        by ``k`` of its members (the same members for the same pair, whatever the order of queries), each
+        charged: the feedback then has ``k`` rows a pair, side by side, with ``Feedback.pair`` saying which
+        pair and ``Feedback.labellers`` who. One label a pair otherwise, in the order asked.
 
         Raises:
             ValueError: Starts of different lengths, not integers, negative, not taken yet, evicted, or
                 crossing an episode boundary; or a query before any step.
-            FeedbackBudgetExceeded: More pairs than :attr:`feedback_left`.
+            FeedbackBudgetExceeded: More labels than :attr:`feedback_left`.
         """
         try:
             s0, s1 = self._checked_pairs(starts0, starts1)
@@ -95,30 +106,41 @@ class QueryMixin:
         )
         if self.human is not None:
             answer = self._ask_human(s0, s1, answer)
+        pair, labellers = self._labellers(answer, len(s0))
         rows = {
-            "starts0": s0,
-            "starts1": s1,
+            "starts0": s0[pair],
+            "starts1": s1[pair],
             "labels": answer.labels.copy(),
             "rational": answer.rational.copy(),
             "corrupted": answer.corrupted.copy(),
             "skipped": answer.skipped.copy(),
             "flipped": answer.flipped.copy(),
             "equal": answer.equal.copy(),
-            "env_step": np.full(len(s0), self._history.num_steps, dtype=np.int64),
+            "env_step": np.full(len(pair), self._history.num_steps, dtype=np.int64),
+            "labeller": labellers,
         }
         self._reuse_earlier_answers(rows)
 
         first_id = self._log_size()
-        query_ids = np.arange(first_id, first_id + len(s0), dtype=np.int64)
+        query_ids = np.arange(first_id, first_id + len(pair), dtype=np.int64)
         for i, key in enumerate(_pair_keys(s0, s1)):
-            self._answered.setdefault(key, first_id + i)
+            self._answered.setdefault(key, first_id + i * self.labels_per_pair)
         self._log_chunks.append(FeedbackLog(**rows))
         self._log_cache = None
-        self._feedback_used += len(s0)
+        self._feedback_used += len(pair)
         # The caller's own copies: editing them in place leaves the log (and later answers) alone.
         return Feedback(
-            labels=rows["labels"].copy(), starts0=s0.copy(), starts1=s1.copy(), query_ids=query_ids
-        )
+            labels=rows["labels"].copy(), starts0=rows["starts0"].copy(), starts1=rows["starts1"].copy(),
+            query_ids=query_ids, labellers=labellers.copy(), pair=pair,
+        )  # fmt: skip
+
+    def _labellers(self, answer: Labels, pairs: int) -> tuple[np.ndarray, np.ndarray]:
+        """Which pair each of ``answer``'s rows is of, int64, and who gave it, str (``""``: no id)."""
+        if isinstance(answer, CrowdLabels):
+            names = np.array(self.teacher_config.labellers, dtype=str)  # type: ignore[union-attr]
+            return answer.pair.copy(), names[answer.labeller]
+        labeller = "" if self.human is None else (self.human.config.labeller or "")
+        return np.arange(pairs, dtype=np.int64), np.full(pairs, labeller, dtype=str)
 
     def check_query(self, starts0: Any, starts1: Any) -> None:
         """Raise exactly the error :meth:`query` would for these pairs, without asking or charging."""
@@ -131,8 +153,10 @@ class QueryMixin:
             raise ValueError(f"starts0 has {len(s0)} entries but starts1 has {len(s1)}: they must pair up")
         if self._history.num_steps == 0:
             raise ValueError("no step has been taken in this run yet: there are no segments to compare")
-        if len(s0) > self.feedback_left:
-            raise FeedbackBudgetExceeded(len(s0), self.feedback_left)
+        if len(s0) * self.labels_per_pair > self.feedback_left:
+            raise FeedbackBudgetExceeded(
+                len(s0) * self.labels_per_pair, self.feedback_left, self.labels_per_pair
+            )
         self._history.check_starts(s0, self.segment_length, "starts0")
         self._history.check_starts(s1, self.segment_length, "starts1")
         return s0, s1
@@ -159,8 +183,9 @@ class QueryMixin:
         if not self._answered:
             return
         keys = _pair_keys(rows["starts0"], rows["starts1"])
+        k = self.labels_per_pair  # a crowd's k rows of a pair: its same k members, in the same order
         hits = [(i, self._answered.get(key)) for i, key in enumerate(keys)]
-        hits = [(i, q) for i, q in hits if q is not None]
+        hits = [(i, q + i % k) for i, q in hits if q is not None]
         if not hits:
             return
         log = self.feedback_log()

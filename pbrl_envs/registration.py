@@ -6,9 +6,11 @@ import gymnasium as gym
 
 from pbrl_envs.suites.table import TASKS
 from pbrl_envs.teachers.config import PAPER_TEACHER_GRID
+from pbrl_envs.teachers.crowd import CROWD_TEACHERS
 
-REGISTERED_TEACHERS: tuple[str, ...] = (*PAPER_TEACHER_GRID, "human")
-"""Every teacher an id is registered for: the scripted grid, and people (``pbrl_envs.human``)."""
+REGISTERED_TEACHERS: tuple[str, ...] = (*PAPER_TEACHER_GRID, *CROWD_TEACHERS, "human")
+"""Every teacher an id is registered for: the scripted grid, the crowd presets at ``k`` = 1 and 3
+(:data:`pbrl_envs.teachers.CROWD_TEACHERS`), and people (``pbrl_envs.human``)."""
 
 NAMESPACE = "PbRL"
 ENV_VERSION = 0
@@ -29,7 +31,7 @@ def env_id(task: str, teacher: str = "oracle") -> str:
 
 
 def register_envs() -> None:
-    """Register every task with every teacher of :data:`REGISTERED_TEACHERS` (scripted grid, ``human``).
+    """Register every task with every teacher of :data:`REGISTERED_TEACHERS` (scripted, crowds, ``human``).
 
     Other teachers are reached with ``gym.make(id, teacher="mistake0.17")``. Episode truncation is done by
     :class:`pbrl_envs.PbRLEnv` itself (at the task's native length), so no ``TimeLimit`` is registered.

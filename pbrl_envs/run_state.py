@@ -18,7 +18,7 @@ import numpy as np
 from pbrl_envs.feedback import FeedbackLog
 from pbrl_envs.history import History
 from pbrl_envs.state import saved_array, saved_field, saved_int
-from pbrl_envs.teachers import ScriptedTeacher
+from pbrl_envs.teachers import CrowdConfig, CrowdTeacher, ScriptedTeacher, make_teacher
 
 if TYPE_CHECKING:
     from pbrl_envs.env import PbRLEnv
@@ -32,7 +32,7 @@ class RunState:
     """A checked saved run, ready to be applied to the env it was checked against.
 
     Attributes:
-        teacher: The run's scripted teacher, rebuilt from its saved seed.
+        teacher: The run's scripted teacher (or crowd), rebuilt from its saved seed.
         feedback_used: Labels charged (equals ``len(log)``).
         feedback_refused: Labels refused for exceeding the budget (0 in state files older than the count).
         episode: The current episode's index (-1 before the first reset).
@@ -43,7 +43,7 @@ class RunState:
         human_run: The human teacher's run name, or ``""``.
     """
 
-    teacher: ScriptedTeacher
+    teacher: ScriptedTeacher | CrowdTeacher
     feedback_used: int
     feedback_refused: int
     episode: int
@@ -71,13 +71,14 @@ def check_run_state(env: PbRLEnv, state: Any, recent_episodes: int) -> RunState:
         saved = saved_field(state, key)
         if (saved.item() if isinstance(saved, np.ndarray) else saved) != mine:
             raise ValueError(f"saved state has {key}={saved!r}, this env has {key}={mine!r}")
-    teacher = ScriptedTeacher(env.teacher_config, seed=_teacher_seed(saved_field(state, "teacher_seed")))
+    teacher = make_teacher(env.teacher_config, seed=_teacher_seed(saved_field(state, "teacher_seed")))
     history = env._history.empty_like()
     history.load_state_dict(saved_field(state, "history"))
     episode = saved_int(saved_field(state, "episode"), "episode", low=-1)
     if history.num_steps and episode < int(history.episodes[(history.num_steps - 1) % history.capacity]):
         raise ValueError(f"saved state field 'episode' is {episode}, before the history's last episode")
     log = _checked_log(saved_field(state, "log"), history.num_steps, env.segment_length)
+    _check_labellers(log, env.teacher_config)
     feedback_used = saved_int(
         saved_field(state, "feedback_used"), "feedback_used", low=0, high=env.protocol.total_feedback
     )
@@ -111,6 +112,9 @@ def _checked_log(state: Any, num_steps: int, segment_length: int) -> FeedbackLog
     kinds = {"starts0": "i", "starts1": "i", "env_step": "i", "labels": "f", "rational": "f"}
     arrays = {}
     for name in names:
+        if name == "labeller":  # who answered: absent from older state files (then "")
+            arrays[name] = _checked_labeller(state)
+            continue
         value = np.asarray(saved_field(state, name, "log/"))
         kind = kinds.get(name, "b")
         if kind == "f":  # labels may be NaN (skipped): check the set of values instead of finiteness
@@ -119,6 +123,8 @@ def _checked_log(state: Any, num_steps: int, segment_length: int) -> FeedbackLog
         else:
             saved_array(value, f"log/{name}", kind)
         arrays[name] = value
+    if arrays["labeller"] is None:
+        arrays["labeller"] = np.full(len(arrays["labels"]), "", dtype=str)
     lengths = {name: len(array) for name, array in arrays.items()}
     if len(set(lengths.values())) > 1:
         raise ValueError(f"saved state fields log/* hold different numbers of answers: {lengths}")
@@ -147,6 +153,36 @@ def _checked_log(state: Any, num_steps: int, segment_length: int) -> FeedbackLog
     if (np.isnan(log.labels) != log.skipped).any():
         raise ValueError("saved state fields 'log/skipped' and 'log/labels' disagree (a skip is a NaN label)")
     return log
+
+
+def _checked_labeller(state: Any) -> np.ndarray | None:
+    """The log's labeller ids, checked to be strings; ``None`` when the state predates them."""
+    if not isinstance(state, Mapping) or "labeller" not in state:
+        return None
+    value = np.asarray(state["labeller"])
+    if value.ndim != 1 or (len(value) and value.dtype.kind != "U"):
+        raise ValueError(
+            f"saved state field 'log/labeller' must be a 1-D array of strings, got {value.dtype} "
+            f"of shape {value.shape}"
+        )
+    return value.astype(str)
+
+
+def _check_labellers(log: FeedbackLog, teacher: Any) -> None:
+    """A crowd's log names only its members; a pair's labels are ``k`` side by side."""
+    if not isinstance(teacher, CrowdConfig):
+        return
+    unknown = sorted(set(log.labeller.tolist()) - set(teacher.labellers))
+    if unknown:
+        raise ValueError(
+            f"saved state field 'log/labeller' names {unknown[0]!r}, not a member of crowd {teacher.name} "
+            f"({', '.join(teacher.labellers)})"
+        )
+    if len(log) % teacher.redundancy:
+        raise ValueError(
+            f"saved state field 'log/labels' holds {len(log)} labels, not a multiple of the crowd's "
+            f"k={teacher.redundancy}"
+        )
 
 
 def _checked_recent(state: Mapping[str, Any], most: int) -> tuple[tuple[float, int], ...]:

@@ -43,7 +43,9 @@ def test_module_prefixed_id_imports_the_package_itself():
 
 def test_every_task_is_registered_with_every_grid_teacher_and_people():
     ids = {spec.id for spec in gym.registry.values() if spec.namespace == "PbRL"}
-    assert len(ids) == len(pbrl_envs.tasks()) * (len(PAPER_TEACHER_GRID) + 1)
+    crowds = pbrl_envs.teachers.CROWD_TEACHERS  # 3 crowd presets, each at k = 1 and k = 3
+    assert len(crowds) == 6 and "PbRL/Walker-walk-crowdmixed_k3-v0" in ids
+    assert len(ids) == len(pbrl_envs.tasks()) * (len(PAPER_TEACHER_GRID) + len(crowds) + 1)
     assert "PbRL/Walker-walk-human-v0" in ids and "PbRL/Hopper-backflip-human-v0" in ids
     assert "PbRL/Walker-walk-mistake0.3-v0" in ids and "PbRL/Hammer-mistake0.2-v0" in ids
     assert PAPER_TEACHER_GRID[:3] == ("oracle", "mistake0.05", "mistake0.1")

@@ -14,6 +14,7 @@ a simulator.
 
 from __future__ import annotations
 
+from pbrl_envs.datasets.crowd import LabellerRows, aggregate_dataset, labeller_rows
 from pbrl_envs.datasets.export import default_dataset_id, export_preferences
 from pbrl_envs.datasets.generator import Generated, OfflineSpec, draw_pairs, generate
 from pbrl_envs.datasets.runs import RunData, run_from_dir, run_from_env
@@ -32,13 +33,16 @@ __all__ = [
     "KEYS",
     "TRUTH_KEYS",
     "Generated",
+    "LabellerRows",
     "OfflineSpec",
     "RunData",
+    "aggregate_dataset",
     "default_dataset_id",
     "draw_pairs",
     "empty_arrays",
     "export_preferences",
     "generate",
+    "labeller_rows",
     "load_dataset",
     "run_from_dir",
     "run_from_env",

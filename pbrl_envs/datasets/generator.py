@@ -40,7 +40,7 @@ from pbrl_envs.datasets.runs import run_from_env
 from pbrl_envs.datasets.schema import write_dataset
 from pbrl_envs.registration import env_id
 from pbrl_envs.suites import TASKS
-from pbrl_envs.teachers import TeacherConfig
+from pbrl_envs.teachers import parse_spec
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,8 @@ class OfflineSpec:
 
     Attributes:
         task: A task name from :func:`pbrl_envs.tasks` (e.g. ``"Walker-walk"``).
-        teacher: Any teacher spec (``"mistake0.3"``, ``"mistake0.1_skip0.1"``, ``"stochastic1"``...).
+        teacher: Any teacher spec (``"mistake0.3"``, ``"mistake0.1_skip0.1"``, ``"stochastic1"``...), or a
+            crowd (``"crowdmixed_k3"``: ``num_pairs`` pairs, each labelled by k members, one row a label).
         policy: ``"random"``, ``"linear"`` (:mod:`pbrl_envs.datasets.policies`), or the path of a SAC actor
             snapshot (``.npz``, as ``benchmarks/reward_robustness.py`` caches them under
             ``cache/snapshots/``).
@@ -77,7 +78,7 @@ class OfflineSpec:
         """Refuse a spec that cannot be generated, naming the field."""
         if self.task not in TASKS:
             raise ValueError(f"task {self.task!r} is not a task of pbrl_envs.tasks()")
-        TeacherConfig.parse(self.teacher)
+        parse_spec(self.teacher)
         for name in ("num_pairs", "episodes"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -191,12 +192,13 @@ def _make_env(spec: OfflineSpec) -> gym.Env:
     A teacher outside the registered grid gets its own id through an ``EnvSpec`` (not a registration), so
     the Minari dataset's stored spec remakes exactly this env in any process.
     """
-    teacher = TeacherConfig.parse(spec.teacher).name
+    config = parse_spec(spec.teacher)
+    teacher = config.name
     task = TASKS[spec.task]
     length = spec.episode_length or task.episode_length
     base = gym.spec(env_id(spec.task, "oracle"))
     kwargs = {"task": spec.task, "teacher": teacher, "history_capacity": spec.episodes * length,
-              "feedback_budget": spec.num_pairs}  # fmt: skip
+              "feedback_budget": spec.num_pairs * getattr(config, "redundancy", 1)}  # fmt: skip
     if spec.segment_length is not None:
         kwargs["segment_length"] = spec.segment_length
     if spec.episode_length is not None:

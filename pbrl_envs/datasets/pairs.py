@@ -48,6 +48,8 @@ def pair_arrays(run: RunData, *, include_truth: bool = False) -> dict[str, np.nd
         for i, dim in enumerate((run.obs_dim, run.act_dim, run.obs_dim, run.act_dim))
     ]
     human = run.teacher == "human"
+    # Who answered: the log's labeller ids (a crowd's members), or a human run's labeller.
+    labeller = np.where(log.labeller[queries] != "", log.labeller[queries], run.labeller if human else "")
     arrays = {
         "observations0": stacked[0], "actions0": stacked[1],
         "observations1": stacked[2], "actions1": stacked[3],
@@ -55,7 +57,7 @@ def pair_arrays(run: RunData, *, include_truth: bool = False) -> dict[str, np.nd
         "start0": log.starts0[queries].astype(np.int64), "start1": log.starts1[queries].astype(np.int64),
         "session": session[queries], "env_step": log.env_step[queries].astype(np.int64), "query_id": queries,
         "run": np.full(n, run.run), "env_id": np.full(n, run.env_id), "teacher": np.full(n, run.teacher),
-        "labeller": np.full(n, run.labeller if human else ""), "labelled_at": np.full(n, np.nan),
+        "labeller": labeller.astype(str), "labelled_at": np.full(n, np.nan),
         "run_info": np.full(n, json.dumps(run.info, sort_keys=True)), "pair_id": np.full(n, ""),
     }  # fmt: skip
     if include_truth:

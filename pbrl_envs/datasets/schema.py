@@ -22,9 +22,11 @@ key                      dtype, shape                 meaning
                                                       recorded)
 ``run``                  str ``(N,)``                 the run that asked
 ``env_id``               str ``(N,)``                 its env
-``teacher``              str ``(N,)``                 ``"human"``, or the scripted teacher's spec
-                                                      (``"mistake0.3"``)
-``labeller``             str ``(N,)``                 who answered (``""`` for a scripted teacher)
+``teacher``              str ``(N,)``                 ``"human"``, or the scripted teacher's or crowd's
+                                                      spec (``"mistake0.3"``, ``"crowdmixed_k3"``)
+``labeller``             str ``(N,)``                 who answered: a person's name, a crowd member's id
+                                                      (``"0:mistake0.05"``; one row per member label),
+                                                      ``""`` for a single scripted teacher
 ``labelled_at``          float64 ``(N,)``             when, in Unix seconds (NaN for a scripted teacher)
 ``run_info``             str ``(N,)``                 JSON notes of the run (e.g. the algorithm)
 ``pair_id``              str ``(N,)``                 the labelling store's pair id (``""`` if scripted)
