@@ -194,6 +194,13 @@ class RimePaper(SelectingRewardLearner):
     description = "RIME's discriminator, the paper's semantics (rime-no-ws, denoise.semantics paper)"
 
 
+class RimeNoFirstSessionFlips(SelectingRewardLearner):
+    """RIME's discriminator, official semantics, that does not flip labels in the first session."""
+
+    variant, own = "rime-no-ws", {"denoise.first_session_flips": False}
+    description = "RIME's discriminator, official, no first-session flips (rime-no-ws)"
+
+
 class Adt(SelectingRewardLearner):
     """Adaptive denoising training (the ``pebble-adt`` variant's reward learning)."""
 

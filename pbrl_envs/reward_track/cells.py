@@ -17,6 +17,8 @@ The record (``cell_dir/record.json``, written atomically when the cell ends; che
     labels {asked, given, skipped, corrupted (share of given), sessions, per_session},
     metrics {agreement, agreement_clear, heldout_pairs, clear_pairs, spearman,
              detect_precision, detect_recall, flagged, flip_precision},
+    gap_bins {edges, heldout [{gap_lo, gap_hi, pairs, agreement}], training [{..., corrupted, flagged,
+              precision, recall}]} (:func:`metrics.gap_record`),
     sessions [{session, labels, seconds, agreement, agreement_clear, spearman}, ...],
     seconds {total, fit, per_session (mean over the sessions that trained), scoring, cpu (the process's
              CPU seconds: what a loaded machine does not inflate as it does the wall-clock ones)},
@@ -222,7 +224,10 @@ def run_reward_cell(
     seen = np.concatenate(given) if given else np.zeros(0, np.int64)
     corrupted = pairs.answer.corrupted[seen]
     trusted, flipped = (mask(learner, hook, len(seen), name) for hook in ("trusted", "flipped"))
-    found = metrics.detection(~trusted if trusted is not None else flipped, corrupted)
+    flagged = ~trusted if trusted is not None else flipped
+    found = metrics.detection(flagged, corrupted)
+    bins = metrics.gap_record(learner, pool, held, name, pairs.first[seen], pairs.second[seen], corrupted,
+                              flagged)  # fmt: skip
     found["flip_precision"] = (
         None if flipped is None or not flipped.any() else float(corrupted[flipped].mean())
     )
@@ -235,7 +240,7 @@ def run_reward_cell(
                    "skipped": int(pairs.answer.skipped.sum()),
                    "corrupted": float(corrupted.mean()) if len(seen) else None,
                    "sessions": pairs.sessions, "per_session": per_session},
-        "metrics": {**scores, **found},
+        "metrics": {**scores, **found}, "gap_bins": bins,
         "sessions": sessions,
         "seconds": {"total": time.perf_counter() - start, "fit": fit, "scoring": scoring,
                     "cpu": time.process_time() - cpu,

@@ -1,10 +1,8 @@
-"""``benchmarks/reward_robustness.py`` on bad options: one line naming the value, before any work."""
+"""``benchmarks/reward_robustness.py``, a thin call of the reward track: its options, checked and mapped."""
 
 from __future__ import annotations
 
 import importlib.util
-import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +36,6 @@ def script():
         (["--min-epochs", "20", "--max-epochs", "10"], "--min-epochs 20 exceeds --max-epochs 10"),
         (["--noise", "-0.1"], "--noise -0.1 and --clear-gap 0.5: both must be >= 0"),
         (["--warm-steps", "0"], "--warm-steps 0: at least 1"),
-        (["--gap-bins", "--merge", "a"], "--merge and --gap-bins: one at a time"),
     ],
 )
 def test_a_bad_option_is_named_in_one_line(script, options, message):
@@ -52,48 +49,52 @@ def test_the_defaults_and_the_committed_grids_options_are_valid(script):
         assert script.invalid_options(script.build_parser().parse_args([*options, "--out", "x"])) is None
 
 
-def test_merge_needs_every_part_and_combines_them(script, tmp_path, monkeypatch):
-    run = {"task": "Hammer", "method": "CE (PEBBLE)", "eps": 0.3, "agreement": 0.8, "agreement_clear": 0.9,
-           "clear_frac": 0.7, "spearman": 0.8, "label_noise": 0.3, "epochs": 100, "detect_recall": 0.0,
-           "detect_precision": float("nan"), "flagged_frac": 0.0, "tau_lower": float("nan"),
-           "commit": "abc"}  # fmt: skip
-    for seed in (0, 1):
-        part = tmp_path / f"part{seed}"
-        part.mkdir()
-        (part / "results.json").write_text(json.dumps({"command": f"c{seed}", "seconds": 1.0,
-                                                       "runs": [{**run, "seed": seed}]}))  # fmt: skip
-    out = tmp_path / "merged"
-    argv = ["reward_robustness.py", "--merge", str(tmp_path / "part0"), str(tmp_path / "nopart")]
-    monkeypatch.setattr(sys, "argv", [*argv, "--out", str(out)])
-    with pytest.raises(SystemExit) as stop:
-        script.main()
-    assert str(stop.value).endswith(f": error: --merge: no results.json in {tmp_path / 'nopart'}")
-    assert not out.exists()
-    argv[3] = str(tmp_path / "part1")
-    monkeypatch.setattr(sys, "argv", [*argv, "--out", str(out)])
-    script.main()
-    merged = json.loads((out / "results.json").read_text())
-    assert [r["seed"] for r in merged["runs"]] == [0, 1] and merged["command"] == "c0 && c1"
+@pytest.mark.parametrize("retired", [["--merge", "a"], ["--gap-bins"]])
+def test_the_retired_options_are_refused(script, retired, capsys):
+    with pytest.raises(SystemExit):
+        script.build_parser().parse_args([*retired, "--out", "x"])
+    assert "unrecognized arguments" in capsys.readouterr().err
 
 
-def tiny_pool(segments: int = 12, horizon: int = 5, obs_dim: int = 3, act_dim: int = 2, seed: int = 0):
-    """A pool of random segments, every third one held out; returns the script's Pool."""
-    rng = np.random.default_rng(seed)
-    return dict(
-        obs=rng.normal(size=(segments, horizon, obs_dim)).astype(np.float32),
-        act=rng.uniform(-1, 1, size=(segments, horizon, act_dim)).astype(np.float32),
-        rewards=rng.normal(size=(segments, horizon)),
-        policy=np.zeros(segments, dtype=np.int64),
-        held_out=np.arange(segments) % 3 == 2,
+def test_the_options_map_onto_a_reward_sweep(script, tmp_path):
+    from pbrl_envs.reward_track.learner import load_learner
+
+    options = ["--tasks", "Hammer", "Walker-walk", "--eps", "0", "0.3", "--seeds", "1", "2", "--methods",
+               "CE (PEBBLE)", "RIME + warm start (paper)", "RIME (official, no first-session flips)",
+               "--labels", "500", "--per-session", "50", "--episodes", "9", "--noise", "0.2",
+               "--held-out-pairs", "700", "--clear-gap", "0.25", "--hidden", "64", "--max-epochs", "12",
+               "--warm-steps", "30", "--cache", str(tmp_path), "--out", str(tmp_path / "out")]  # fmt: skip
+    sweep = script.sweep_of(script.build_parser().parse_args(options))
+    ws, no_flips = (
+        script.METHODS["RIME + warm start (paper)"],
+        script.METHODS["RIME (official, no first-session flips)"],
     )
+    assert list(sweep.learners) == ["pebble", ws, no_flips] and list(sweep.tasks) == ["Hammer", "Walker-walk"]
+    assert list(sweep.teachers) == ["oracle", "mistake0.3"] and list(sweep.seeds) == [1, 2]
+    plan = sweep.plan
+    assert (plan.labels, plan.per_session, plan.episodes, plan.action_noise) == (500, 50, 9, 0.2)
+    assert (plan.heldout_pairs, plan.clear_gap, plan.snapshots) == (700, 0.25, str(tmp_path / "snapshots"))
+    assert plan.overrides["pebble"] == {"reward.hidden_dim": 64, "reward.max_epochs": 12}
+    assert plan.overrides[ws] == {"reward.hidden_dim": 64, "reward.max_epochs": 12, "warm_start_calls": 30}
+    assert load_learner(no_flips).own == {"denoise.first_session_flips": False}
+    assert load_learner(ws).own == {"warm_start.target": "paper"} and load_learner(ws).variant == "rime"
+    for method, learner in script.METHODS.items():  # every method is a learner the track loads
+        assert callable(load_learner(learner)), method
+
+
+def tiny_segments(segments: int = 12, horizon: int = 5, obs_dim: int = 3, act_dim: int = 2, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    return (rng.normal(size=(segments, horizon, obs_dim)).astype(np.float32),
+            rng.uniform(-1, 1, size=(segments, horizon, act_dim)).astype(np.float32))  # fmt: skip
 
 
 @pytest.mark.parametrize("target", ["official", "paper"])
-def test_the_warm_start_runs_the_agents_warm_start_on_the_training_states(script, target):
+def test_the_warm_start_runs_the_agents_warm_start_on_the_segments_states(target):
     from rime_agent import RIMEConfig
+    from rime_agent.pool_warm_start import warm_start_on_segments
     from rime_agent.reward_training import build_reward_learner
 
-    pool = script.Pool(**tiny_pool())
+    obs, act = tiny_segments()
     config = RIMEConfig.preset("smoke", "rime").override({
         "warm_start.target": target, "warm_start.updates": 5 if target == "official" else 1,
         "warm_start.batch_size": 8, "sac.batch_size": 8, "pretrain.log_distance": target == "paper",
@@ -103,7 +104,7 @@ def test_the_warm_start_runs_the_agents_warm_start_on_the_training_states(script
     def run(seed: int):
         model, trainer = build_reward_learner(config, 3, 2, torch.Generator().manual_seed(0))
         before = [p.detach().clone() for p in model.parameters()]
-        out = script.warm_start(pool, config, trainer, 150, tuple(np.random.SeedSequence(seed).spawn(2)))
+        out = warm_start_on_segments(obs, act, config, trainer, 150, np.random.SeedSequence(seed).spawn(2))
         return out, before, [p.detach().clone() for p in model.parameters()]
 
     out, before, after = run(0)
@@ -114,46 +115,6 @@ def test_the_warm_start_runs_the_agents_warm_start_on_the_training_states(script
     assert again == out and all(torch.equal(a, b) for a, b in zip(after, after_again, strict=True))
     other, _, _ = run(1)
     assert other != out
-
-
-def test_the_training_pairs_are_the_earlier_draws_and_the_gaps_theirs(script):
-    pool = script.Pool(**tiny_pool())
-    for seed in (0, 3):
-        rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[0])  # the draws before issue 40
-        earlier = rng.choice(np.flatnonzero(~pool.held_out), size=(50, 2))
-        earlier = earlier[earlier[:, 0] != earlier[:, 1]]
-        generator, pairs = script.training_pairs(pool, seed, 50)
-        np.testing.assert_array_equal(pairs, earlier)
-        assert generator.integers(10**9) == rng.integers(10**9)  # the held-out pairs' draws follow
-        assert not pool.held_out[pairs].any()
-    returns = pool.rewards.sum(axis=1)
-    gaps = np.concatenate([np.abs(np.subtract(*returns[script.training_pairs(pool, s, 50)[1]].T))
-                           for s in (0, 3)]) / returns[~pool.held_out].std()  # fmt: skip
-    shares = script.gap_shares(pool, [0, 3], 50)
-    assert shares["pairs"] == len(gaps) and shares["below_0.5"] == pytest.approx((gaps < 0.5).mean())
-    assert shares["median_gap"] == pytest.approx(np.median(gaps))
-
-
-def test_gap_bins_measure_detection_and_the_kl_per_bin(script, tmp_path):
-    gap = np.array([0.0, 0.05, 0.05, 0.05, 0.3, 0.3, 3.0, 3.0])
-    corrupted = np.array([False, True, False, False, True, False, True, False])
-    flagged = np.array([True, False, True, False, True, True, True, False])
-    kl = np.array([0.7, 0.6, 0.7, 0.8, 2.0, 8.0, 5.0, 0.01])
-    record = {"task": "Hammer", "method": "RIME (official)", "eps": 0.3, "seed": 0, "gap": gap,
-              "corrupted": corrupted, "flagged": flagged, "kl": kl}  # fmt: skip
-    rows = script.gap_bins([record, {**record, "seed": 1}])
-    assert [r["pairs"] for r in rows] == [8, 0, 4, 0, 0, 4]  # two seeds pooled, bins [0, 0.1) ... [2, inf)
-    near = rows[0]
-    assert near["share"] == 0.5 and near["corrupted"] == 0.25 and near["flagged"] == 0.5
-    assert near["precision"] == 0.0 and near["recall"] == 0.0
-    assert near["kl_corrupted"] == pytest.approx(0.6) and near["kl_clean"] == pytest.approx(2.2 / 3)
-    assert near["kl_auc"] == 0.0  # the corrupted label's KL is the smallest: small loss keeps it
-    assert rows[2]["precision"] == 0.5 and rows[2]["recall"] == 1.0 and rows[2]["kl_auc"] == 0.0
-    assert np.isnan(rows[1]["precision"]) and rows[5]["kl_auc"] == 1.0
-    assert near["clean_above_upper"] == 0.0 and rows[2]["clean_above_upper"] == 1.0  # KL 8 > 3 ln 10
-    (tmp_path / "pairs").mkdir()
-    np.savez_compressed(script.pairs_path(tmp_path, "Hammer", "RIME (official)", 0.3, 0), **record)
-    script.write_gap_bins(tmp_path, {"Hammer": script.Pool(**tiny_pool())}, [0], 20, "cmd")
-    summary = json.loads((tmp_path / "gap_bins.json").read_text())
-    assert summary["bins"][0]["pairs"] == 4 and summary["shares"]["Hammer"]["pairs"] <= 20
-    assert "| Hammer | RIME (official) | 0.3 | [0, 0.1) | 0.500 |" in "\n".join(script.gap_table(summary))
+    with pytest.raises(ValueError, match="^warm-start calls must be an int >= 1, got 0$"):
+        warm_start_on_segments(obs, act, config, build_reward_learner(config, 3, 2, torch.Generator())[1], 0,
+                               np.random.SeedSequence(0).spawn(2))  # fmt: skip
