@@ -120,6 +120,9 @@ class AgentRewardLearner:
         self.data = PreferenceDataset(config.segment_length, config.obs_dim, config.act_dim)
         self.stats: SessionStats | None = None
         self.warm: dict[str, float] | None = None
+        self.segments = DistinctSegments()
+        if self.trainer.discriminator.active:  # the discriminator's judging pass: each distinct segment once
+            self.model.pair_logits = self._pair_logits  # type: ignore[method-assign]
 
     def fit_session(
         self, obs_a: np.ndarray, act_a: np.ndarray, obs_b: np.ndarray, act_b: np.ndarray, labels: np.ndarray
@@ -127,9 +130,30 @@ class AgentRewardLearner:
         """Add the session's pairs to every label so far and train one session on them, as the agent does."""
         if self.config.warm_start.enabled and self.warm is None:
             self._warm_start(np.concatenate([obs_a, obs_b]), np.concatenate([act_a, act_b]))
+        self.segments.add(obs_a, act_a, obs_b, act_b)
         ids = np.arange(len(self.data), len(self.data) + len(labels))
         self.data.add(obs_a, act_a, obs_b, act_b, np.asarray(labels, np.float32), ids, ids, ids)
         self.stats = self.trainer.train_session(self.data)
+
+    @torch.no_grad()
+    def _pair_logits(self, pairs: tuple[np.ndarray, ...], chunk: int = 32) -> torch.Tensor:
+        """:meth:`RewardEnsemble.pair_logits` of every label so far from each distinct segment's returns.
+
+        The judging pass scores all ``N`` pairs every epoch, ``2N`` segment forwards; a track's pool holds a
+        few hundred training segments, each in many pairs, so the same logits cost ``U << 2N`` forwards.
+        Other pairs go to the ensemble's own method.
+        """
+        first, second = self.segments.pairs
+        if len(pairs[0]) != len(first):
+            return type(self.model).pair_logits(self.model, pairs, chunk)
+        obs, act = self.segments.arrays()
+        device = self.model.device
+        returns = torch.cat([
+            self.model.segment_returns(torch.as_tensor(obs[i : i + 2 * chunk], device=device),
+                                       torch.as_tensor(act[i : i + 2 * chunk], device=device))
+            for i in range(0, len(obs), 2 * chunk)
+        ], dim=1).cpu()  # fmt: skip
+        return returns[:, second] - returns[:, first]
 
     def _warm_start(self, obs: np.ndarray, act: np.ndarray) -> None:
         """RIME's warm start on the first session's distinct segments, before their labels train anything."""
@@ -157,6 +181,47 @@ class AgentRewardLearner:
             "tau_lower": None if last is None else last.tau_lower,
             "mixed_precision": bool(self.settings["mixed_precision"]), "warm_start": self.warm,
         }  # fmt: skip
+
+
+class DistinctSegments:
+    """The distinct segments of the labels so far (by their bytes) and each label's two, in order."""
+
+    def __init__(self) -> None:
+        self.index: dict[bytes, int] = {}
+        self.obs: list[np.ndarray] = []
+        self.act: list[np.ndarray] = []
+        self.first: list[int] = []
+        self.second: list[int] = []
+        self._arrays: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _id(self, obs: np.ndarray, act: np.ndarray) -> int:
+        key = obs.tobytes() + act.tobytes()
+        found = self.index.get(key)
+        if found is None:
+            found = self.index[key] = len(self.obs)
+            self.obs.append(obs)
+            self.act.append(act)
+            self._arrays = None
+        return found
+
+    def add(self, obs_a: np.ndarray, act_a: np.ndarray, obs_b: np.ndarray, act_b: np.ndarray) -> None:
+        """A session's pairs, ``(N, H, dim)`` each."""
+        for i in range(len(obs_a)):
+            self.first.append(self._id(np.ascontiguousarray(obs_a[i], np.float32),
+                                       np.ascontiguousarray(act_a[i], np.float32)))  # fmt: skip
+            self.second.append(self._id(np.ascontiguousarray(obs_b[i], np.float32),
+                                        np.ascontiguousarray(act_b[i], np.float32)))  # fmt: skip
+
+    @property
+    def pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """int64 ``(N,)`` twice: each label's first and second segment among the distinct ones."""
+        return np.asarray(self.first, np.int64), np.asarray(self.second, np.int64)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The distinct segments, ``(U, H, obs_dim)`` and ``(U, H, act_dim)`` float32."""
+        if self._arrays is None:
+            self._arrays = (np.stack(self.obs), np.stack(self.act))
+        return self._arrays
 
 
 class SelectingRewardLearner(AgentRewardLearner):

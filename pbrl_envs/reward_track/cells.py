@@ -96,13 +96,14 @@ class RewardPlan:
     """What every cell of a reward sweep shares.
 
     Attributes:
-        labels: Labels per cell (skipped ones count); unused with ``budget_steps``.
+        labels: Labels per cell (skipped ones count); with ``budget_steps``, the most a cell asks.
         per_session: Labels per feedback session; unused with ``budget_steps``.
         budget_steps: With a value, each cell asks the RL track's labels instead: those of its task's
             protocol at its teacher's mistake rate, scaled to a run of this many env steps
             (:meth:`pbrl_envs.Protocol.scaled`, as ``feedback.spread_budget`` does; the cpu preset's
             runs are 120,000 steps: 1000 labels in sessions of 100 on Walker-walk at mistake 0.3), so
-            that a cell's learner meets the labels and sessions of the RL cell it predicts.
+            that a cell's learner meets the labels and sessions of the RL cell it predicts; at most
+            ``labels`` of them (its first sessions: what the RL cell's reward had learned by then).
         heldout_pairs: Held-out pairs scored (fewer where the held-out pool has fewer).
         clear_gap: A held-out pair is clear when its true returns are this many held-out return stds apart.
         policies: The pools' policies (:mod:`~pbrl_envs.reward_track.pools`).
@@ -162,7 +163,7 @@ class RewardPlan:
         from pbrl_envs import protocol_for
 
         protocol = protocol_for(task, eps_mistake).scaled(self.budget_steps)
-        return protocol.total_feedback, protocol.feedback_per_session
+        return min(protocol.total_feedback, self.labels), protocol.feedback_per_session
 
     def pool_spec(self, task: str) -> PoolSpec:
         """The pool of ``task`` under this plan."""

@@ -85,3 +85,36 @@ def test_rime_ws_warm_starts_once_on_the_first_sessions_distinct_segments(monkey
     plain = Rime(_config(**settings))
     plain.fit_session(o0, a0, o1, a1, labels)
     assert plain.diagnostics()["warm_start"] is None and len(seen) == 3
+
+
+def test_the_judging_pass_scores_each_distinct_segment_once_with_the_same_logits():
+    from rime_agent.reward_learners import Pebble, Rime
+
+    o0, a0, o1, a1, labels = _session()
+    o1[:3], a1[:3] = o0[5:8], a0[5:8]  # three segments in two pairs each: 13 distinct
+    rime = Rime(_config(mixed_precision=False))
+    rime.fit_session(o0, a0, o1, a1, labels)
+    assert len(rime.segments.arrays()[0]) == 13 and rime.segments.pairs[0].shape == (8,)
+    pairs = rime.data.pairs
+    distinct = rime.model.pair_logits(pairs, 2)
+    own = type(rime.model).pair_logits(rime.model, pairs, 2)
+    torch.testing.assert_close(distinct, own, rtol=1e-5, atol=1e-5)
+    other = tuple(p[:3] for p in pairs)  # not every label so far: the ensemble's own method
+    torch.testing.assert_close(rime.model.pair_logits(other, 2), own[:, :3], rtol=1e-5, atol=1e-5)
+    assert "pair_logits" not in vars(Pebble(_config()).model)  # no discriminator, no judging pass
+
+
+def test_budget_steps_give_each_cell_the_rl_tracks_labels_capped_by_labels():
+    from pbrl_envs import protocol_for
+    from pbrl_envs.reward_track.cells import RewardPlan
+
+    plan = RewardPlan(budget_steps=120_000, labels=10_000)
+    for task, eps in (("Walker-walk", 0.1), ("Walker-walk", 0.3), ("Hammer", 0.3), ("Button-press", 0.0)):
+        rl = protocol_for(task, eps).scaled(120_000)
+        assert plan.schedule(task, eps) == (rl.total_feedback, rl.feedback_per_session)
+    assert plan.schedule("Walker-walk", 0.3) == (1000, 100) and plan.schedule("Hammer", 0.3) == (8400, 400)
+    capped = RewardPlan(budget_steps=120_000, labels=1000)
+    assert capped.schedule("Hammer", 0.3) == (1000, 400) and capped.schedule("Walker-walk", 0.1) == (500, 50)
+    assert RewardPlan(labels=300, per_session=30).schedule("Hammer", 0.3) == (300, 30)  # no budget_steps
+    with pytest.raises(ValueError, match=r"^budget_steps must be an int >= 1 or None, got 0$"):
+        RewardPlan(budget_steps=0)
