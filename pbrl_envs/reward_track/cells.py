@@ -113,6 +113,8 @@ class RewardPlan:
         segment_length: Steps per segment (``None``: the task's).
         preset: The size preset handed to the learners (``RewardLearnerConfig.preset``).
         overrides: Per-learner settings, ``{learner: {key: value}}``.
+        settings: Settings of every learner, ``{key: value}``, beneath each one's ``overrides`` (so that
+            the sweep files of one grid that run different learners share one plan).
         threads: Torch threads per cell.
         cache: The pool cache's folder.
         snapshots: The folder of the ``sac:STEPS`` snapshots (``None``: ``CACHE/snapshots``). Neither
@@ -132,6 +134,7 @@ class RewardPlan:
     segment_length: int | None = None
     preset: str = "cpu"
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    settings: Mapping[str, Any] = field(default_factory=dict)
     threads: int = 1
     cache: str = field(default_factory=default_cache)
     snapshots: str | None = None
@@ -146,6 +149,8 @@ class RewardPlan:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+        if not isinstance(self.settings, Mapping):
+            raise ValueError(f"settings must be a table of KEY = VALUE, got {self.settings!r}")
         steps = self.budget_steps
         if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
             raise ValueError(f"budget_steps must be an int >= 1 or None, got {steps!r}")
@@ -197,7 +202,8 @@ def run_reward_cell(
     held = heldout_pairs(pool, cell.seed, plan.heldout_pairs, plan.clear_gap)
     config = RewardLearnerConfig(
         cell.task, int(pool.obs.shape[-1]), int(pool.act.shape[-1]), int(pool.obs.shape[1]), cell.seed,
-        labels, per_session, plan.preset, dict(plan.overrides.get(cell.learner, {})), plan.threads,
+        labels, per_session, plan.preset, {**plan.settings, **plan.overrides.get(cell.learner, {})},
+        plan.threads,
     )  # fmt: skip
     _set_threads(plan.threads)  # the learner's module may have imported torch
     learner = build(factory, cell.learner, config)

@@ -15,7 +15,8 @@ A sweep file holds the ``run`` options' keys (``learners``, ``tasks``, ``teacher
 ``per_session``, ``budget_steps``, ``heldout_pairs``, ``clear_gap``, ``policies``, ``episodes``,
 ``action_noise``, ``pool_seed``, ``segment_length``, ``preset``, ``cache``, ``snapshots``, ``out``,
 ``backend``, ``workers``, ``threads``, ``ray_address``, ``cpus_per_cell``) and the table
-``[overrides.LEARNER]``; options given on the command line win over the file. Errors are one line,
+``[overrides.LEARNER]`` (one learner's settings) or ``[settings]`` (every learner's, beneath its own; a
+``--set *:KEY=VALUE``); options given on the command line win over the file. Errors are one line,
 ``pbrl-bench reward: error: ...``, exit status 2.
 """
 
@@ -37,7 +38,7 @@ _PLAN_KEYS = {
 }  # fmt: skip
 _RUN_KEYS = _PLAN_KEYS | {
     "learners", "tasks", "teachers", "seeds", "out", "backend", "workers", "ray_address", "cpus_per_cell",
-    "overrides",
+    "overrides", "settings",
 }  # fmt: skip
 _LISTS = ("learners", "tasks", "teachers", "policies")
 _SHARED_KEYS = ("seeds", "out", "backend", "workers", "threads", "ray_address", "cpus_per_cell", "overrides")
@@ -98,7 +99,8 @@ def _checks() -> dict[str, Any]:
             "budget_steps": int_at_least(1),
             "episodes": int_at_least(3), "pool_seed": int_at_least(0), "segment_length": int_at_least(1),
             "clear_gap": share, "action_noise": share, "learners": names, "tasks": names, "teachers": names,
-            "policies": names}  # fmt: skip
+            "policies": names,
+            "settings": lambda v: None if isinstance(v, dict) else "a table of KEY = VALUE"}  # fmt: skip
 
 
 def _check(settings: dict[str, Any], source: str | None) -> None:
@@ -132,7 +134,10 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
     overrides = {learner: dict(values) for learner, values in settings.get("overrides", {}).items()}
     for item in args.set:
         learner, key, value = parse_set(item)
-        overrides.setdefault(learner, {})[key] = value
+        if learner == "*":
+            settings.setdefault("settings", {})[key] = value
+        else:
+            overrides.setdefault(learner, {})[key] = value
     missing = [k for k in ("learners", "tasks", "teachers", "seeds", "out") if k not in settings]
     if missing:
         raise ValueError(f"missing {', '.join(missing)} (give them as options or in the --sweep file)")
@@ -147,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
 
     s = _settings(args)
     plan = RewardPlan(**{k: (tuple(v) if k == "policies" else v) for k, v in s.items() if k in _PLAN_KEYS},
-                      overrides=s["overrides"])  # fmt: skip
+                      overrides=s["overrides"], settings=s.get("settings", {}))  # fmt: skip
     sweep = RewardSweep(s["learners"], s["tasks"], s["teachers"], parse_seeds(s["seeds"]), plan)
     summary = sweep.run(
         s["out"], backend=s.get("backend", "local"), workers=s.get("workers"), retry_failed=args.retry_failed,

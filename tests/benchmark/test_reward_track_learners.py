@@ -118,3 +118,17 @@ def test_budget_steps_give_each_cell_the_rl_tracks_labels_capped_by_labels():
     assert RewardPlan(labels=300, per_session=30).schedule("Hammer", 0.3) == (300, 30)  # no budget_steps
     with pytest.raises(ValueError, match=r"^budget_steps must be an int >= 1 or None, got 0$"):
         RewardPlan(budget_steps=0)
+
+
+def test_settings_reach_every_learner_beneath_its_own(tmp_path):
+    from pbrl_envs.reward_track.cells import RewardCell, RewardPlan, run_reward_cell
+
+    plan = RewardPlan(labels=20, per_session=10, heldout_pairs=20, policies=("random", "linear"), episodes=3,
+                      cache=str(tmp_path / "cache"), preset="smoke",
+                      settings={"reward.hidden_dim": 8, "mixed_precision": False},
+                      overrides={"rime": {"reward.hidden_dim": 4}})  # fmt: skip
+    for learner, width in (("pebble", 8), ("rime", 4)):
+        record = run_reward_cell(RewardCell(learner, "Reacher", "mistake0.3", 0), plan, tmp_path / learner)
+        assert record["diagnostics"]["hidden_dim"] == width and not record["diagnostics"]["mixed_precision"]
+    with pytest.raises(ValueError, match="^settings must be a table of KEY = VALUE, got 3$"):
+        RewardPlan(settings=3)
