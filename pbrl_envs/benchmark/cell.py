@@ -5,7 +5,9 @@ evaluation env seeds and the same schedule: the env is made here, with the env's
 run (:meth:`pbrl_envs.Protocol.scaled`, also ``AlgorithmConfig.protocol``), that protocol's budget and a
 teacher seed derived from the cell's seed; the evaluation runs here (see
 :mod:`pbrl_envs.benchmark.schedule`), and the result record is written here, atomically, the moment the
-cell ends.
+cell ends. What cells are and share (:class:`Cell`, :class:`RunPlan`, the seeds and protocol derived)
+lives in :mod:`pbrl_envs.benchmark.plan`, a record's provenance in :mod:`pbrl_envs.benchmark.provenance`;
+their names import from here too.
 
 Example:
     >>> import tempfile
@@ -26,11 +28,9 @@ import math
 import os
 import platform
 import shutil
-import subprocess
 import traceback
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from importlib.metadata import PackageNotFoundError, version
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,136 +39,37 @@ import numpy as np
 
 from pbrl_envs.atomic import atomic_path
 from pbrl_envs.benchmark.algorithm import AlgorithmConfig, optional_report, resumable, reveals_reward
-from pbrl_envs.benchmark.heldout import HELDOUT_PAIRS, HeldOutMeter
+from pbrl_envs.benchmark.heldout import HeldOutMeter
+from pbrl_envs.benchmark.plan import PRESET_SCHEDULES, Cell, RunPlan, cell_protocol, eval_seed, teacher_seed
+from pbrl_envs.benchmark.provenance import PACKAGES, git_state, provenance
 from pbrl_envs.benchmark.registry import load_algorithm
 from pbrl_envs.benchmark.schedule import EvaluationSchedule, utc_now
-from pbrl_envs.env import PbRLEnv, env_protocol
+from pbrl_envs.env import PbRLEnv
 from pbrl_envs.evaluation import Evaluator
 from pbrl_envs.protocol import Protocol
+
+__all__ = [
+    "EARLIER_ATTEMPT",
+    "PACKAGES",
+    "PRESET_SCHEDULES",
+    "RESUMES_KILLED_CELLS",
+    "Cell",
+    "RunPlan",
+    "cell_protocol",
+    "eval_seed",
+    "git_state",
+    "labels_used",
+    "provenance",
+    "run_cell",
+    "run_cell_safely",
+    "set_aside_earlier_attempt",
+    "teacher_seed",
+    "write_json",
+]
 
 RESUMES_KILLED_CELLS = True
 """This runner continues a killed cell of a resumable algorithm from its checkpoint (:func:`run_cell`);
 ``benchmarks/pinned_queue.sh`` asks a pin's clone for it before it decides to keep unfinished cells."""
-
-PRESET_SCHEDULES: Mapping[str, tuple[int | None, int | None, int | None]] = {
-    "smoke": (2000, 1000, 2),
-    "demo": (15_000, 5000, 5),
-    "cpu": (120_000, None, None),
-    "paper": (None, None, None),
-}
-"""Each preset's (steps, eval_every, eval_episodes); ``None``: the env's protocol value."""
-
-PACKAGES = (
-    "pbrl-envs", "gymnasium", "mujoco", "dm-control", "metaworld", "shimmy", "gymnasium-robotics",
-    "stable-baselines3", "torch", "numpy",
-)  # fmt: skip
-"""Packages whose versions every record holds."""
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One run of a sweep.
-
-    Attributes:
-        algo: A registered algorithm name or ``module:attr``.
-        env_id: A ``PbRL/...`` id.
-        seed: The run's seed (the algorithm's seed, and the root of the evaluation env's seed).
-    """
-
-    algo: str
-    env_id: str
-    seed: int
-
-    @property
-    def key(self) -> str:
-        """The cell's folder name: ``{algo}__{env id with / as _}__seed{seed}``."""
-        algo = self.algo.replace(":", "-").replace("/", "_")
-        return f"{algo}__{self.env_id.replace('/', '_')}__seed{self.seed}"
-
-
-@dataclass(frozen=True)
-class RunPlan:
-    """What every cell of a sweep shares.
-
-    Attributes:
-        preset: The size preset passed to each algorithm; it also sets steps and evaluation (see
-            :data:`PRESET_SCHEDULES`) unless they are given.
-        steps: Env steps per run (``None``: the preset's).
-        eval_every: Training steps between evaluations (``None``: the preset's, else the env protocol's).
-        eval_episodes: Deterministic episodes per evaluation (``None``: likewise).
-        overrides: Per-algorithm settings, ``{algo: {key: value}}``, passed as ``AlgorithmConfig.overrides``.
-        env_kwargs: Extra ``gym.make`` keyword arguments of every env (e.g. ``segment_length``).
-        threads: Torch threads per cell.
-        device: Torch device per cell.
-        heldout_pairs: Held-out pairs per measurement of a PbRL algorithm's learned reward
-            (:mod:`pbrl_envs.benchmark.heldout`); 0: no measurement.
-    """
-
-    preset: str = "cpu"
-    steps: int | None = None
-    eval_every: int | None = None
-    eval_episodes: int | None = None
-    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    threads: int | None = 1
-    device: str = "cpu"
-    heldout_pairs: int = HELDOUT_PAIRS
-
-    def __post_init__(self) -> None:
-        if self.preset not in PRESET_SCHEDULES:
-            raise ValueError(f"unknown preset {self.preset!r}; allowed: {', '.join(PRESET_SCHEDULES)}")
-        pairs = self.heldout_pairs
-        if isinstance(pairs, bool) or not isinstance(pairs, int) or pairs < 0:
-            raise ValueError(f"heldout_pairs must be an int >= 0 (0: no held-out measurement), got {pairs!r}")
-        for name in ("steps", "eval_every", "eval_episodes", "threads"):
-            value = getattr(self, name)
-            if value is not None and (
-                isinstance(value, bool)
-                or not isinstance(value, int)
-                or value < (0 if name == "eval_every" else 1)
-            ):
-                raise ValueError(f"{name} must be a positive int or None, got {value!r}")
-
-    def schedule(self, protocol: Any) -> tuple[int, int, int]:
-        """``(steps, eval_every, eval_episodes)`` for an env with ``protocol``."""
-        steps, every, episodes = PRESET_SCHEDULES[self.preset]
-        return (
-            self.steps or steps or protocol.total_steps,
-            self.eval_every if self.eval_every is not None else every or protocol.eval_every,
-            self.eval_episodes or episodes or protocol.eval_episodes,
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready."""
-        return json.loads(json.dumps(dataclasses.asdict(self), default=dict))
-
-
-def eval_seed(seed: int) -> int:
-    """The evaluation env's seed for a cell seed: the same for every algorithm, distinct from ``seed``."""
-    return int(np.random.SeedSequence([seed, 0x5EED]).generate_state(1)[0])
-
-
-def teacher_seed(seed: int) -> int:
-    """The training env's ``teacher_seed`` for a cell seed: the same for every algorithm, whatever its resets.
-
-    Example:
-        >>> teacher_seed(0) == teacher_seed(0) != teacher_seed(1)
-        True
-    """
-    return int(np.random.SeedSequence([seed, 0x7EAC4E]).generate_state(1)[0])
-
-
-def cell_protocol(env_id: str, plan: RunPlan, env_kwargs: Mapping[str, Any] | None = None) -> Protocol:
-    """The protocol of a cell: ``env_id``'s scaled to the plan's steps, with the plan's evaluation.
-
-    Example:
-        >>> p = cell_protocol("PbRL/Walker-walk-mistake0.3-v0", RunPlan(preset="cpu"))
-        >>> p.total_steps, p.total_feedback, p.feedback_every, p.eval_every
-        (120000, 1000, 10000, 10000)
-    """
-    base = env_protocol(env_id, **(plan.env_kwargs if env_kwargs is None else env_kwargs))
-    steps, every, episodes = plan.schedule(base)
-    return dataclasses.replace(base.scaled(steps), eval_every=every, eval_episodes=episodes)
 
 
 def run_cell(cell: Cell, plan: RunPlan, cell_dir: str | Path, root: str | None = None) -> dict[str, Any]:
@@ -367,41 +268,6 @@ def run_cell_safely(
         marker.unlink(missing_ok=True)
 
 
-def provenance() -> dict[str, Any]:
-    """Package versions, Python, platform and the git commit of the working tree (if it is one)."""
-    versions = {}
-    for name in PACKAGES:
-        try:
-            versions[name] = version(name)
-        except PackageNotFoundError:
-            versions[name] = None
-    return {
-        "versions": versions, "python": platform.python_version(), "platform": platform.platform(),
-        "host": platform.node(), **git_state(),
-    }  # fmt: skip
-
-
-def git_state(where: Path | None = None) -> dict[str, Any]:
-    """The commit of the git tree holding ``where`` (default: this package) and whether it differs from it.
-
-    A sweep's ``sweep.json`` is left out of ``git_dirty``: every run rewrites it (the tree's root, the
-    seeds run), so a committed one differs after the first run in a clone, while the code is the commit's.
-    """
-    here = where or Path(__file__).resolve().parent
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no", "--", ":/",
-             ":(top,exclude,glob)**/sweep.json"],
-            cwd=here, capture_output=True, text=True, timeout=10, check=True,
-        ).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.SubprocessError):
-        return {"git_commit": None, "git_dirty": None}
-    return {"git_commit": commit, "git_dirty": bool(dirty)}
-
-
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
     """Write ``data`` to ``path`` atomically and durably; NaN becomes null.
 
@@ -432,5 +298,3 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Mapping):
         return dict(value)
     return str(value)
-
-
