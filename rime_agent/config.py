@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, ClassVar, Literal
 
 from rime_agent.config_baselines import MRNConfig, RUNEConfig, SURFConfig
 from rime_agent.config_checks import _checked, _Section
@@ -48,6 +48,8 @@ from rime_agent.variants import ALGORITHMS, PRESETS
 
 __all__ = [
     "ALGORITHMS",
+    "Aggregation",
+    "CrowdLabelsConfig",
     "OFFICIAL_RHO_EMA",
     "PRESETS",
     "SECTIONS",
@@ -73,6 +75,26 @@ __all__ = [
 ]
 
 
+Aggregation = Literal["none", "majority", "dawid-skene"]
+"""How a crowd's several labels of one pair become training labels (:class:`CrowdLabelsConfig`)."""
+
+
+@dataclass(frozen=True)
+class CrowdLabelsConfig(_Section):
+    """A crowd teacher's labels (issue 44): several labellers' answers to one pair, and what is trained on.
+
+    Attributes:
+        aggregate: k >= 2 labels of a pair: none, majority or dawid-skene (one label a pair, [crowd] extra).
+            With a crowd teacher asked with redundancy k >= 2: none trains on each member's label as a
+            pair of its own; majority (crowd-kit's majority vote, a tie is 0.5) and dawid-skene
+            (crowd-kit's Dawid-Skene, fit on each session's labels) give one label per pair before reward
+            training. With one label per pair (k = 1, any single teacher) it changes nothing.
+    """
+
+    section: ClassVar[str] = "crowd"
+    aggregate: Aggregation = "none"
+
+
 SECTIONS: dict[str, type] = {
     "sac": SACConfig,
     "pretrain": PretrainConfig,
@@ -83,6 +105,7 @@ SECTIONS: dict[str, type] = {
     "surf": SURFConfig,
     "rune": RUNEConfig,
     "mrn": MRNConfig,
+    "crowd": CrowdLabelsConfig,
     "run": RunConfig,
 }
 """Each config section's class by its field name in :class:`RIMEConfig` (and ``--section.`` prefix)."""
@@ -104,6 +127,7 @@ class RIMEConfig:
         surf: SURF's semi-supervised learning and cropping (off unless the variant is SURF).
         rune: RUNE's exploration bonus (off unless the variant is RUNE).
         mrn: MRN's bi-level update (off unless the variant is MRN).
+        crowd: How a crowd's several labels of one pair are trained on.
         run: Length, evaluation, logging and checkpoints.
 
     Example:
@@ -123,6 +147,7 @@ class RIMEConfig:
     surf: SURFConfig = field(default_factory=SURFConfig)
     rune: RUNEConfig = field(default_factory=RUNEConfig)
     mrn: MRNConfig = field(default_factory=MRNConfig)
+    crowd: CrowdLabelsConfig = field(default_factory=CrowdLabelsConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     def __post_init__(self) -> None:

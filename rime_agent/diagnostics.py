@@ -64,8 +64,8 @@ def session_diagnostics(
     """
     log = pbrl.feedback_log()
     ids = data.query_ids
-    clean = ~log.corrupted[ids]
     rational = log.rational[ids]
+    clean = data.labels == rational  # the stored label (a crowd's aggregate too) is the rational one
     decided = rational != 0.5
     agreement = float(((probs > 0.5) == (rational > 0.5))[decided].mean()) if decided.any() else math.nan
     trusted = stats.used & ~stats.flipped

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from rime_agent.baselines import rune
+from rime_agent.crowd_labels import session_rows
 from rime_agent.diagnostics import session_diagnostics
 from rime_agent.progress import session_line
 from rime_agent.queries import choose, draw_pairs, segment_starts
@@ -67,6 +68,7 @@ def run_session(agent: Asking) -> None:
     cfg = agent.config.feedback
     agent.next_session = agent.step + cfg.every
     count = min(cfg.per_session, cfg.total - agent.feedback_asked, agent.pbrl.feedback_left)
+    count //= agent.pbrl.labels_per_pair  # pairs: a crowd asked with redundancy k charges k labels a pair
     with agent.timers("queries"):
         rows, step_ids, episodes = agent.buffer.chronological()
         margin, length = agent.window
@@ -84,8 +86,8 @@ def run_session(agent: Asking) -> None:
             unlabelled = count * agent.config.surf.unlabelled_ratio
             agent.surf.pool.add(*draw_pairs(starts, unlabelled, agent.query_rng))
     agent.feedback_asked += len(feedback)
-    agent.data.add(*(s[pick] for s in segments), feedback.labels, feedback.query_ids, feedback.starts0,
-                   feedback.starts1)  # fmt: skip
+    # A crowd's k labels a pair: k rows, or one after crowd.aggregate (rime_agent/crowd_labels.py).
+    agent.data.add(*session_rows(feedback, tuple(s[pick] for s in segments), agent.config.crowd.aggregate))
     with agent.timers("reward_training") as reward_seconds:
         stats = agent.trainer.train_session(agent.data)
     agent.last_training = (stats.used, stats.flipped)

@@ -21,7 +21,7 @@ PACKAGE = Path(rime_agent.__file__).parent
 PUBLIC_ENV_API = {
     "query", "segment", "segment_length", "feedback_left", "feedback_used", "num_steps", "oldest_step_id",
     "protocol", "state_dict", "load_state_dict", "save_state", "load_state", "feedback_log", "task",
-    "teacher_config", "human",
+    "teacher_config", "human", "labels_per_pair",
 }  # fmt: skip
 """The methods and properties of PbRLEnv an algorithm may use."""
 INFO_KEYS = {"step_id", "true_episode"}
