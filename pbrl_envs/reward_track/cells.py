@@ -17,6 +17,7 @@ The record (``cell_dir/record.json``, written atomically when the cell ends; che
     labels {asked, given, skipped, corrupted (share of given), sessions, per_session},
     metrics {agreement, agreement_clear, heldout_pairs, clear_pairs, spearman,
              detect_precision, detect_recall, flagged, flip_precision},
+    crowd {redundancy, aggregate, pairs, member_accuracy, label_accuracy} (null unless a crowd teaches),
     gap_bins {edges, heldout [{gap_lo, gap_hi, pairs, agreement}], training [{..., corrupted, flagged,
               precision, recall}]} (:func:`metrics.gap_record`),
     sessions [{session, labels, seconds, agreement, agreement_clear, spearman}, ...],
@@ -55,6 +56,7 @@ import numpy as np
 from pbrl_envs.benchmark.cell import provenance, teacher_seed, write_json
 from pbrl_envs.benchmark.schedule import utc_now
 from pbrl_envs.reward_track import metrics
+from pbrl_envs.reward_track.crowd import crowd_record, session_batch
 from pbrl_envs.reward_track.learner import RewardLearnerConfig, build, load_learner, mask
 from pbrl_envs.reward_track.pools import DEFAULT_POLICIES, PoolSpec, load_pool
 from pbrl_envs.reward_track.sessions import heldout_pairs, parse_teacher, training_pairs
@@ -210,18 +212,18 @@ def run_reward_cell(
     _set_threads(plan.threads)  # or its constructor
     name = repr(cell.learner)
     given: list[np.ndarray] = []
+    wrong: list[np.ndarray] = []
     sessions, fit, scoring, scores = [], 0.0, 0.0, {}
     for session in range(1, pairs.sessions + 1):
-        rows = pairs.rows(session)
+        rows, given_labels, corrupted_now = session_batch(pairs, session, teacher)  # a crowd's: aggregated?
         seconds = 0.0
         if len(rows):  # a session whose every query was skipped gives the learner nothing
             a, b = pairs.first[rows], pairs.second[rows]
             tick = time.perf_counter()
-            learner.fit_session(
-                pool.obs[a], pool.act[a], pool.obs[b], pool.act[b], pairs.answer.labels[rows].copy()
-            )
+            learner.fit_session(pool.obs[a], pool.act[a], pool.obs[b], pool.act[b], given_labels.copy())
             seconds = time.perf_counter() - tick
             given.append(rows)
+            wrong.append(corrupted_now)
         tick = time.perf_counter()
         scores = metrics.heldout_scores(learner, pool, held, name)
         scoring += time.perf_counter() - tick
@@ -229,7 +231,7 @@ def run_reward_cell(
         sessions.append({"session": session, "labels": int(len(rows)), "seconds": seconds,
                          **{k: scores[k] for k in ("agreement", "agreement_clear", "spearman")}})  # fmt: skip
     seen = np.concatenate(given) if given else np.zeros(0, np.int64)
-    corrupted = pairs.answer.corrupted[seen]
+    corrupted = np.concatenate(wrong) if wrong else np.zeros(0, bool)
     trusted, flipped = (mask(learner, hook, len(seen), name) for hook in ("trusted", "flipped"))
     flagged = ~trusted if trusted is not None else flipped
     found = metrics.detection(flagged, corrupted)
@@ -247,7 +249,7 @@ def run_reward_cell(
                    "skipped": int(pairs.answer.skipped.sum()),
                    "corrupted": float(corrupted.mean()) if len(seen) else None,
                    "sessions": pairs.sessions, "per_session": per_session},
-        "metrics": {**scores, **found}, "gap_bins": bins,
+        "metrics": {**scores, **found}, "gap_bins": bins, "crowd": crowd_record(pairs, teacher),
         "sessions": sessions,
         "seconds": {"total": time.perf_counter() - start, "fit": fit, "scoring": scoring,
                     "cpu": time.process_time() - cpu,

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pbrl_envs.benchmark.heldout import CLEAR_GAP, clear_gap
+from pbrl_envs.reward_track.crowd import TrackTeacher, parse_track_teacher
 from pbrl_envs.reward_track.pools import Pool
-from pbrl_envs.teachers import Labels, TeacherConfig, make_teacher, rational_label
+from pbrl_envs.teachers import CrowdLabels, Labels, make_teacher, rational_label
 
 BLOCK = 1024
 """Candidate pairs per draw of :func:`distinct_pairs`."""
@@ -72,15 +73,17 @@ def distinct_pairs(
     return pairs[:, 0], pairs[:, 1]
 
 
-def parse_teacher(spec: str) -> TeacherConfig:
+def parse_teacher(spec: str) -> TrackTeacher:
     """The teacher of a spec string; one line naming it and the allowed forms if it does not parse.
 
-    ``human`` is refused: people label through ``pbrl-label``, not a sweep.
+    Any scripted teacher or crowd spec, a crowd's with ``+majority`` or another aggregator
+    (:mod:`pbrl_envs.reward_track.crowd`). ``human`` is refused: people label through ``pbrl-label``, not a
+    sweep.
     """
     if spec == "human":
         raise ValueError("teacher 'human': the reward track labels with scripted teachers only")
     try:
-        return TeacherConfig.parse(spec)
+        return parse_track_teacher(spec)
     except ValueError as error:
         raise ValueError(f"teacher {spec!r} does not parse: {error}") from None
 
@@ -88,6 +91,9 @@ def parse_teacher(spec: str) -> TeacherConfig:
 @dataclass(frozen=True)
 class LabelledPairs:
     """A cell's training pairs and the teacher's answers, ``N`` of them, in the order asked.
+
+    A crowd's ``N`` are its member labels: ``k`` rows a pair, side by side (``answer.pair``,
+    ``answer.labeller``, :class:`pbrl_envs.teachers.CrowdLabels`).
 
     Attributes:
         first: int64 ``(N,)``: the first segment's index in the pool.
@@ -118,11 +124,14 @@ def training_pairs(
     from pbrl_envs.benchmark.cell import teacher_seed
 
     config = parse_teacher(teacher)
-    first, second = distinct_pairs(pool.train, labels, pair_rng(seed))
-    answer = make_teacher(config, seed=teacher_seed(seed)).label(
+    k = config.redundancy  # a crowd's k labels a pair: labels // k pairs, a pair's labels in one session
+    first, second = distinct_pairs(pool.train, labels // k, pair_rng(seed))
+    answer = make_teacher(config.config, seed=teacher_seed(seed)).label(
         pool.rewards[first], pool.rewards[second], first, second, float(pool.rewards[pool.train].mean())
     )
-    session = np.arange(len(first), dtype=np.int64) // per_session + 1
+    session = np.arange(len(first), dtype=np.int64) // max(1, per_session // k) + 1
+    if isinstance(answer, CrowdLabels):
+        first, second, session = first[answer.pair], second[answer.pair], session[answer.pair]
     return LabelledPairs(first, second, session, answer)
 
 
