@@ -39,3 +39,97 @@ def reacher() -> gym.Env:
     rollout(env, 400)
     yield env
     env.close()
+
+
+# ------------------------------------------------------------------------------ the slow set (issue 42)
+# fmt: off
+SLOW = {
+    # Fresh virtual environments filled by pip from the package registry.
+    "tests/test_install.py::test_env_only_install": "pip installs the project into a new venv, twice",
+    "tests/test_install.py::test_the_lock_picks_the_cpu_torch_wheel": "pip resolves the lock in a new venv",
+    # Training runs end to end, in subprocesses (each imports torch) or several cells long.
+    "tests/rime_agent/test_rime_resume.py::test_resume_after_sigkill_continues_without_charging_feedback_twice":
+        "rime-train killed, resumed and compared with a whole run: three 2000-step smoke runs",
+    "tests/benchmark/test_runner.py::test_local_sweep_runs_every_cell_and_records_diagnostics":
+        "the module's local sweep: rime, PrefSAC and sac cells of 800 steps",
+    "tests/benchmark/test_runner.py::test_a_finished_sweep_is_not_rerun_and_may_grow": "the local sweep",
+    "tests/benchmark/test_runner.py::test_a_changed_plan_is_refused_in_the_same_folder": "the local sweep",
+    "tests/benchmark/test_runner.py::test_surf_rune_and_mrn_run_through_the_runner":
+        "three 800-step cells of surf, rune and mrn",
+    "tests/benchmark/test_runner.py::test_ray_backend_on_a_real_local_ray_instance": "starts a Ray instance",
+    "tests/benchmark/test_reward_track.py::test_the_ray_backend_runs_reward_cells_as_the_local_one_does":
+        "starts a Ray instance",
+    "tests/benchmark/test_heldout.py::test_every_session_and_the_end_are_measured_on_1000_pairs":
+        "the module's two 800-step rime cells",
+    "tests/benchmark/test_heldout.py::test_the_measurement_changes_nothing_the_algorithm_sees": "rime cells",
+    "tests/benchmark/test_heldout.py::test_an_algorithm_without_a_reward_is_recorded_as_none": "rime cells",
+    "tests/benchmark/test_heldout.py::test_old_records_without_the_field_load": "the rime cells",
+    "tests/benchmark/test_heldout.py::test_a_record_with_bad_heldout_rows_is_invalid_naming_the_row":
+        "the rime cells",
+    "tests/benchmark/test_cell_resume.py::test_a_killed_cell_continues_from_its_checkpoint":
+        "a whole cell, a killed one and its resume, per algorithm",
+    "tests/benchmark/test_cell_resume.py::test_another_runs_checkpoint_is_refused":
+        "a killed cell (subprocess) and a whole 800-step cell",
+    "tests/benchmark/test_cell_resume.py::test_a_damaged_checkpoint_is_refused":
+        "a killed cell (subprocess) and a whole 800-step cell",
+    "tests/benchmark/test_pinned_queue.py::test_a_commit_line_runs_from_its_own_clone":
+        "git clones and three sac cells through pbrl-bench",
+    "tests/benchmark/test_pinned_queue.py::test_a_relative_pinned_dir_still_runs_the_pins_code":
+        "a git clone and a sac cell through pbrl-bench",
+    "tests/benchmark/test_pinned_queue.py::test_at_a_pin_whose_runner_cannot_resume":
+        "git clones and a sac cell through pbrl-bench",
+    "tests/benchmark/test_pinned_queue.py::test_a_clone_whose_run_rewrote_its_committed_sweep_json":
+        "git clones and a sac cell through pbrl-bench, queued four times",
+    "tests/human/test_human_teacher.py::test_rime_train_learns_from_people_answering":
+        "a 1000-step Hopper run that renders every queried clip",
+    "tests/rime_agent/test_rime_smoke.py::test_smoke_preset_writes_the_whole_run_directory":
+        "the whole 2000-step smoke preset",
+    "tests/rime_agent/test_rime_smoke.py::test_seed_zero_stays_zero_and_runs_repeat": "three runs",
+    "tests/benchmark/test_reward_saturation.py::test_the_replay_of_a_cell_trains_the_cell_again":
+        "a run, then two replays of its reward training",
+    "tests/test_cli.py::test_rime_train_prints_a_line_per_session": "a rime-train run in a subprocess",
+}
+# fmt: on
+"""Tests kept out of ``make test`` (``-m "not slow"``, pyproject.toml) and run by ``make test-all``: each
+node id (a prefix of it: every parameter) with why it is slow. Marked here, in one place, so that the
+list is reviewed as a whole; a name that matches no collected test of a collected file is an error."""
+
+
+def _slow_reason(nodeid: str) -> str | None:
+    return next((why for prefix, why in SLOW.items() if nodeid.startswith(prefix)), None)
+
+
+def _shared_fixture_group(item: pytest.Item) -> str | None:
+    """The xdist group of a test using a module- or session-scoped fixture of this suite, else ``None``.
+
+    Such tests run on one worker (``--dist loadgroup``), so that the fixture is set up once, not once per
+    worker that happens to draw one of its tests.
+    """
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return None
+    for name in info.names_closure:
+        for fixturedef in info.name2fixturedefs.get(name, ()):
+            if fixturedef.scope not in ("module", "session", "package"):
+                continue
+            module = getattr(fixturedef.func, "__module__", "") or ""
+            if module.startswith(("_pytest", "pytest", "xdist")):
+                continue
+            return item.nodeid.split("::")[0] if fixturedef.scope == "module" else name
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    files = {item.nodeid.split("::")[0] for item in items}
+    used = set()
+    for item in items:
+        reason = _slow_reason(item.nodeid)
+        if reason is not None:
+            item.add_marker(pytest.mark.slow(reason=reason))
+            used.update(prefix for prefix in SLOW if item.nodeid.startswith(prefix))
+        group = _shared_fixture_group(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+    stale = [prefix for prefix in SLOW if prefix.split("::")[0] in files and prefix not in used]
+    if stale:
+        raise pytest.UsageError(f"tests/conftest.py SLOW names no collected test: {stale}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -80,13 +81,25 @@ def test_resume_after_sigkill_continues_without_charging_feedback_twice(tmp_path
     np.testing.assert_array_equal(log.labels, reference.labels)
 
 
-def test_resume_of_a_finished_run_does_nothing_more(tmp_path):
-    config = RIMEConfig.preset("smoke").override({**OPTIONS, "run.total_steps": 900, "run.eval_every": 0})
-    RIME(FAST_ENV, config, seed=0, run_dir=tmp_path).learn()
-    agent = RIME.resume(tmp_path)
-    assert agent.step == 900 and agent.pbrl.feedback_used == 40
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    """One :func:`finished_run`, trained once for the module; each test takes a copy of it."""
+    run = tmp_path_factory.mktemp("finished") / "run"
+    finished_run(run)
+    return run
+
+
+def copy_of(finished: Path, run: Path) -> Path:
+    """``run``: a copy of the module's finished run (a seeded run: the same files as a run of its own)."""
+    shutil.copytree(finished, run)
+    return run
+
+
+def test_resume_of_a_finished_run_does_nothing_more(finished, tmp_path):
+    agent = RIME.resume(copy_of(finished, tmp_path / "run"))  # 400 steps, two sessions of 10 labels
+    assert agent.step == 400 and agent.pbrl.feedback_used == 20
     agent.learn()
-    assert agent.pbrl.feedback_used == 40
+    assert agent.step == 400 and agent.pbrl.feedback_used == 20
 
 
 # ------------------------------------------------------------------ refusing what cannot resume
@@ -99,9 +112,9 @@ def finished_run(run: Path, **overrides) -> RIME:
     return RIME(FAST_ENV, config, seed=0, run_dir=run).learn()
 
 
-def killed_before_its_first_checkpoint(run: Path) -> dict[str, bytes]:
+def killed_before_its_first_checkpoint(finished: Path, run: Path) -> dict[str, bytes]:
     """What a run killed before any checkpoint completed leaves (config, logs, a half-written checkpoint)."""
-    finished_run(run)
+    copy_of(finished, run)
     (run / "checkpoint").replace(run / "checkpoint.tmp")
     (run / "checkpoint.tmp" / "COMPLETE").unlink()
     return {name: (run / name).read_bytes() for name in LOGS}
@@ -118,9 +131,9 @@ def one_line_cli_error(argv: list[str], capsys) -> str:
     return lines[-1]
 
 
-def test_resume_without_a_complete_checkpoint_is_refused_and_touches_no_log(tmp_path, capsys):
+def test_resume_without_a_complete_checkpoint_is_refused_and_touches_no_log(finished, tmp_path, capsys):
     run = tmp_path / "run"
-    logs = killed_before_its_first_checkpoint(run)
+    logs = killed_before_its_first_checkpoint(finished, run)
     assert all(len(text.splitlines()) > 1 for text in logs.values())  # rows were logged
     error = one_line_cli_error(["--resume", str(run)], capsys)
     assert f"{run} has no complete checkpoint to resume from" in error and "--restart" in error
@@ -130,11 +143,11 @@ def test_resume_without_a_complete_checkpoint_is_refused_and_touches_no_log(tmp_
     assert {name: (run / name).read_bytes() for name in LOGS} == logs
 
 
-def test_restart_says_so_keeps_the_old_logs_and_trains_from_step_zero(tmp_path, capsys):
+def test_restart_says_so_keeps_the_old_logs_and_trains_from_step_zero(finished, tmp_path, capsys):
     from rime_agent.cli import main
 
     run = tmp_path / "run"
-    logs = killed_before_its_first_checkpoint(run)
+    logs = killed_before_its_first_checkpoint(finished, run)
     assert main(["--resume", str(run), "--restart"]) == 0
     out = capsys.readouterr().out
     assert (
@@ -175,9 +188,10 @@ def test_restart_without_resume_is_refused(capsys):
     ids=["state.pt-truncated", "state.pt-empty", "env.npz-truncated", "eval_env.npz-truncated",
          "preferences.npz-missing", "buffer.npz-truncated"],
 )  # fmt: skip
-def test_a_damaged_checkpoint_file_is_a_one_line_error_naming_it(tmp_path, capsys, damage, file, problem):
-    run = tmp_path / "run"
-    finished_run(run)
+def test_a_damaged_checkpoint_file_is_a_one_line_error_naming_it(
+    finished, tmp_path, capsys, damage, file, problem
+):
+    run = copy_of(finished, tmp_path / "run")
     damage(run / "checkpoint" / file)
     error = one_line_cli_error(["--resume", str(run)], capsys)
     assert f"{run / 'checkpoint' / file}" in error and problem in error
