@@ -9,10 +9,13 @@ alone, on fixed pools of segments, in minutes, and scores it on held-out pairs. 
   a content hash checked on read;
 - :mod:`~pbrl_envs.reward_track.sessions`: the track's uniform sampler and the teacher's labels, keyed on
   the cell's seed, so every learner meets the same pairs and the same noise;
-- :mod:`~pbrl_envs.reward_track.metrics`: held-out agreement, Spearman, detection precision and recall;
+- :mod:`~pbrl_envs.reward_track.metrics`: held-out agreement, Spearman, detection precision and recall,
+  and both by the pairs' true return gap;
 - :mod:`~pbrl_envs.reward_track.cells` and :mod:`~pbrl_envs.reward_track.records`: one cell run and its
   validated record; :mod:`~pbrl_envs.reward_track.sweep`: the grid, resumable, on the RL track's backends;
 - :mod:`~pbrl_envs.reward_track.report`: tables, IQM, P(X > Y) and the agreement-against-noise figure;
+  :mod:`~pbrl_envs.reward_track.predict`: how the track's ranking of learners relates to the RL track's
+  final returns of their algorithms (rank correlation with its interval, and where they disagree);
 - :mod:`~pbrl_envs.reward_track.cli`: ``pbrl-bench reward run|status|report|list``.
 
 Importing this package imports neither a simulator nor torch.

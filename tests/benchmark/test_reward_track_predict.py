@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -79,3 +80,31 @@ def test_track_values_group_the_metric_by_seed_and_leave_out_none():
     found = track_values([record("rime", 1, 0.8), record("rime", 0, 0.7), record("pebble", 0, None)])
     assert found == {(*W, "rime"): [0.7, 0.8]}
     assert json.dumps(list(found))  # plain keys
+
+
+def test_the_report_ends_with_the_prediction_when_given_rl_sweeps(tmp_path, monkeypatch, capsys):
+    from pbrl_envs.benchmark.cli import main
+
+    here = Path(__file__).resolve().parent / "test_reward_track_cli.py"
+    out = tmp_path / "out"
+    argv = ["reward", "run", "--learners", f"{here}:TinyBT", "--tasks", "Reacher", "--teachers", "mistake0.3",
+            "--seeds", "0-1", "--labels", "20", "--per-session", "10", "--heldout-pairs", "50",
+            "--policies", "random,linear", "--episodes", "3", "--cache", str(tmp_path / "cache"),
+            "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(argv) == 0
+    rl = tmp_path / "rl"
+    rl.mkdir()
+    (rl / "sweep.json").write_text("{}")
+    import pbrl_envs.benchmark.sweep as sweep
+
+    records = [_rl_record("tinybt-algo", "Reacher", "mistake0.3", s, float(s)) for s in (0, 1)]
+    monkeypatch.setattr(sweep, "read_records", lambda folder: (records, {}))
+    capsys.readouterr()
+    assert main(["reward", "report", str(out), "--rl", str(rl), "--match", f"{here}:TinyBT=tinybt-algo"]) == 0
+    text = (out / "report.md").read_text()
+    assert "## Does it predict the RL track?" in text and f"`{rl}`" in text
+    assert "No task and teacher ranks two learners apart" in text  # one learner: nothing to rank
+    assert main(["reward", "report", str(out), "--match", "nonsense"]) == 2
+    assert "--match 'nonsense': give LEARNER=ALGO" in capsys.readouterr().err
+    assert main(["reward", "report", str(out)]) == 0
+    assert "Does it predict" not in (out / "report.md").read_text()
