@@ -94,6 +94,19 @@ class CrowdLabelsConfig(_Section):
     section: ClassVar[str] = "crowd"
     aggregate: Aggregation = "none"
 
+    def __post_init__(self) -> None:
+        """Check the field, and that crowd-kit is installed when an aggregator is asked for.
+
+        Raises:
+            ValueError: An aggregator not allowed.
+            pbrl_envs.MissingExtra: An aggregator without the ``[crowd]`` extra (one line naming it).
+        """
+        super().__post_init__()
+        if self.aggregate != "none":
+            from pbrl_envs import require_extra
+
+            require_extra("crowd", None, f"crowd.aggregate={self.aggregate!r}")
+
 
 SECTIONS: dict[str, type] = {
     "sac": SACConfig,
