@@ -6,7 +6,10 @@ step on SAC's batch. This times, in one process and interleaved, one env step's 
 work (``rime_agent.warm_start.WarmStart.step``, the agent's own code) and one SB3 SAC gradient step at the
 ``cpu`` preset's networks, on a buffer of real states (uniform-random actions in the env) at several fill
 levels of the pre-training phase, and extrapolates to the phase's 9000 steps (the buffer grows from 1000
-to 10000 states, so the mean over evenly spaced fill levels is the phase's mean).
+to 10000 states, so the mean over evenly spaced fill levels is the phase's mean). The official target is
+timed twice: as the agent runs it (the fresh batches' k-NN distances looked up in
+``rime_agent.intrinsic_cache.BufferKNN``; its update for the one row an env step appends, about 0.5 ms at
+10000 rows, is not in the repeats) and with each batch's own k-NN (the code before issue 42).
 
     python benchmarks/warm_start_cost.py --out benchmarks/results/warm_start_cost.json
 """
@@ -36,8 +39,11 @@ from rime_agent.warm_start import WarmStart
 VARIANTS = {
     "paper (1 x SAC batch 256)": WarmStartConfig(target="paper"),
     "official, cpu (5 x 256)": WarmStartConfig(updates=5, batch_size=256),
+    "official, cpu (5 x 256), each batch's own k-NN": WarmStartConfig(updates=5, batch_size=256),
     "official, paper batch (5 x 512 MW / 1024 DMC)": None,  # filled per env
 }
+PER_BATCH_KNN = {"official, cpu (5 x 256), each batch's own k-NN"}
+"""Variants timed with ``WarmStart(..., cached_knn=False)``: the code before the k-NN lists (issue 42)."""
 
 
 def states(env_id: str, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -84,11 +90,12 @@ def measure(env_id: str, fills: list[int], repeats: int, seed: int) -> dict[str,
             generator = torch.Generator().manual_seed(0)
             _, trainer = build_reward_learner(cfg, obs.shape[1], act.shape[1], generator)
             intrinsic = StateEntropyReward(log_distance=config.target == "paper")
-            warm = WarmStart(config, trainer, intrinsic, buffer, np.random.default_rng(seed))
+            cached = name not in PER_BATCH_KNN
+            warm = WarmStart(config, trainer, intrinsic, buffer, np.random.default_rng(seed), cached)
             sac_rows = np.random.default_rng(seed).integers(0, fill, 256)
             batch_obs, batch_act = stored[sac_rows], torch.as_tensor(buffer.actions[sac_rows, 0])
             reward = intrinsic(batch_obs, stored)
-            warm.step(batch_obs, batch_act, reward)  # warm the allocator
+            warm.step(batch_obs, batch_act, reward)  # warm the allocator (and sync the k-NN lists)
             start = time.perf_counter()
             for _ in range(repeats):
                 warm.step(batch_obs, batch_act, reward)  # SAC's own k-NN is SAC's cost under either target
