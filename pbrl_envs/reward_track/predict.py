@@ -2,7 +2,8 @@
 
 A reward-track learner is matched to the RL track's algorithm whose reward learning it is
 (:data:`DEFAULT_MATCH`: ``pebble`` is ``pebble``, the track's ``rime``, RIME's discriminator without the
-warm start, is ``rime-no-ws``, ``rime-ws`` is ``rime``...; ``match`` adds or replaces pairs). A *point*
+warm start, is ``rime-no-ws``, full RIME (``RimeWarmStart``) is ``rime``...; ``match`` adds or replaces
+pairs). A *point*
 is one learner on one ``(task, teacher)`` that both tracks ran: its reward-track metric (held-out
 agreement by default) over the track's seeds, and its algorithm's final return (``final``: the RL
 record's return or success rate) over the RL seeds.
@@ -37,10 +38,11 @@ from typing import Any
 import numpy as np
 
 DEFAULT_MATCH: Mapping[str, str] = {
-    "pebble": "pebble", "rime": "rime-no-ws", "rime-ws": "rime", "rime-ws-paper": "rime",
-    "adt": "pebble-adt", "mae": "pebble-mae", "tce": "pebble-tce", "ls": "pebble-ls",
+    "pebble": "pebble", "rime": "rime-no-ws", "rime_agent.reward_learners:RimeWarmStart": "rime",
+    "rime-ws": "rime", "adt": "pebble-adt", "mae": "pebble-mae", "tce": "pebble-tce", "ls": "pebble-ls",
 }  # fmt: skip
-"""Reward-track learner -> the RL track's algorithm with that reward learning."""
+"""Reward-track learner (its full name) -> the RL track's algorithm with that reward learning (full RIME,
+``RimeWarmStart``, by its ``module:attr`` and the entry-point name ``rime-ws`` it would have)."""
 
 Key = tuple[str, str, str]
 """``(task, teacher, learner)``."""

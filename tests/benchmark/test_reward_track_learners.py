@@ -132,3 +132,25 @@ def test_settings_reach_every_learner_beneath_its_own(tmp_path):
         assert record["diagnostics"]["hidden_dim"] == width and not record["diagnostics"]["mixed_precision"]
     with pytest.raises(ValueError, match="^settings must be a table of KEY = VALUE, got 3$"):
         RewardPlan(settings=3)
+
+
+def test_the_reference_grids_two_sweep_files_share_one_plan_and_cover_every_reference_learner():
+    from pathlib import Path
+
+    from pbrl_envs.reward_track import cli
+    from pbrl_envs.reward_track.cells import RewardPlan
+    from pbrl_envs.reward_track.learner import available_learners
+
+    root = Path(__file__).resolve().parents[2] / "benchmarks" / "sweeps"
+    found = {}
+    for name in ("reward_track_reference.toml", "reward_track_reference_ablations.toml"):
+        args = cli._parser().parse_args(["run", "--sweep", str(root / name)])
+        s = cli._settings(args)
+        fields = {k: (tuple(v) if k == "policies" else v) for k, v in s.items() if k in cli._PLAN_KEYS}
+        plan = RewardPlan(**fields, overrides=s["overrides"], settings=s.get("settings", {}))
+        found[name] = (s, plan)
+    (main, plan), (ablations, same) = found.values()
+    assert plan == same and main["out"] == ablations["out"] and plan.budget_steps == 120_000
+    assert set(main["learners"]) | set(ablations["learners"]) >= set(available_learners())
+    assert (main["seeds"], ablations["seeds"]) == ("0-4", "0-2") and "pebble" in main["learners"]
+    assert plan.settings["reward.max_epochs"] == 10

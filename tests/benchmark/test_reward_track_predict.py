@@ -64,7 +64,8 @@ def test_rl_finals_match_algorithms_to_learners(tmp_path, monkeypatch):
 
     monkeypatch.setattr(sweep, "read_records", lambda folder: (records, {}))
     found = rl_finals([tmp_path], DEFAULT_MATCH)
-    assert found[(*W, "rime-ws")] == [400.0] and found[(*W, "rime")] == [350.0]
+    full_rime = (*W, "rime_agent.reward_learners:RimeWarmStart")
+    assert found[full_rime] == found[(*W, "rime-ws")] == [400.0] and found[(*W, "rime")] == [350.0]
     assert sorted(found[(*W, "pebble")]) == [300.0, 320.0] and not any(k[2] == "surf" for k in found)
     with pytest.raises(ValueError, match="both hold rime on PbRL/Walker-walk-mistake0.3-v0, seed 0"):
         rl_finals([tmp_path, tmp_path], DEFAULT_MATCH)
