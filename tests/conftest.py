@@ -88,6 +88,15 @@ SLOW = {
     "tests/benchmark/test_reward_saturation.py::test_the_replay_of_a_cell_trains_the_cell_again":
         "a run, then two replays of its reward training",
     "tests/test_cli.py::test_rime_train_prints_a_line_per_session": "a rime-train run in a subprocess",
+    "tests/benchmark/test_runner.py::test_resume_after_the_sweep_is_killed":
+        "pbrl-bench killed and rerun: two CLI processes and seven cell processes",
+    "tests/benchmark/test_input_errors.py::test_an_invalid_record_is_listed_by_status_rerun":
+        "a sweep of four cells and its rerun of three: seven cell processes",
+    "tests/benchmark/test_runner.py::test_a_rerun_cell_starts_from_an_empty_work_folder":
+        "an 800-step rime cell",
+    "tests/rime_agent/test_rime_official.py::test_a_run_warm_started_officially_resumes_exactly":
+        "a whole run, a cut one and its resume",
+    "tests/rime_agent/test_rime_official.py::test_the_guard_s_resets_reach_the_session_table": "two runs",
 }
 # fmt: on
 """Tests kept out of ``make test`` (``-m "not slow"``, pyproject.toml) and run by ``make test-all``: each
