@@ -213,10 +213,10 @@ def save_with_legend_below(fig: Any, axes: np.ndarray, path: Path, max_columns: 
     """
     fig.tight_layout()
     handles, labels = _legend(axes)
-    fig.legend(
-        handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(labels), max_columns),
-        fontsize=8, frameon=False,
-    )  # fmt: skip
+    if labels:  # nothing drawn (e.g. no teacher on the mistake axis): no legend, Matplotlib refuses ncol=0
+        columns = min(len(labels), max_columns)
+        fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=columns, fontsize=8,
+                   frameon=False)  # fmt: skip
     fig.savefig(path, dpi=110, bbox_inches="tight")
 
 

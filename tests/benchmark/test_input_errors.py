@@ -246,12 +246,18 @@ def test_a_damaged_sweep_json_is_refused_naming_it(tmp_path, capsys, text, probl
 
 
 def test_the_sweep_files_in_the_repository_pass_the_checks():
-    from pbrl_envs.benchmark.cli import _load_sweep_file
+    import argparse
+
+    from pbrl_envs.benchmark.cli import _load_sweep_file, _load_toml
+    from pbrl_envs.reward_track.cli import _settings
 
     sweeps = sorted((Path(__file__).parents[2] / "benchmarks" / "sweeps").glob("*.toml"))
     assert sweeps
     for path in sweeps:
-        assert _load_sweep_file(path)["algos"]
+        if "learners" in _load_toml(path):  # a reward-track sweep: pbrl-bench reward run's checks
+            assert _settings(argparse.Namespace(sweep=path, set=[]))["teachers"]
+        else:
+            assert _load_sweep_file(path)["algos"]
 
 
 def test_a_bool_is_not_a_step_count_for_a_run_plan():

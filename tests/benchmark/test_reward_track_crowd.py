@@ -96,3 +96,16 @@ def test_the_crowd_sweep_file_is_a_valid_grid_at_equal_labels():
     assert sweep.teachers == ["crowdmixed", "crowdmixed_k3+majority", "crowdmixed_k3+dawid-skene"]
     assert len(sweep.tasks) == 2 and set(sweep.learners) == {"pebble", "rime"} and len(sweep.cells) == 60
     assert "pbrl-bench reward run --sweep benchmarks/sweeps/reward_track_crowd.toml" in SWEEP.read_text()
+
+
+def test_a_sweep_of_crowd_teachers_runs_and_reports(plan, tmp_path):
+    from pbrl_envs.reward_track.report import write_report
+    from pbrl_envs.reward_track.sweep import RewardSweep
+
+    teachers = ["crowdmixed", "crowdmixed_k3+majority", "crowdmixed_k3+dawid-skene"]
+    sweep = RewardSweep([FLOOR], ["Reacher"], teachers, [0], plan)
+    summary = sweep.run(tmp_path / "out", workers=1, progress=False)
+    assert summary.finished == 3 and not summary.errors
+    write_report(tmp_path / "out")  # no teacher on the mistake axis: the figure has no legend, no error
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert all(f"| {t} |" in report for t in teachers)
