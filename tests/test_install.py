@@ -145,6 +145,7 @@ HUMAN_ENV = "import gymnasium as gym, pbrl_envs; gym.make('PbRL/Reacher-human-v0
         ("starlette", "import pbrl_envs.human.app", "human"),
         ("uvicorn", "import pbrl_envs.human.server", "human"),
         ("PIL", HUMAN_ENV, "human"),
+        ("crowdkit", "import pbrl_envs; pbrl_envs.aggregate_labels([0], ['a'], [1.0])", "crowd"),
     ],
 )
 def test_an_import_or_make_without_an_extra_raises_missing_extra_naming_it(hidden, code, extra, tmp_path):
@@ -242,8 +243,8 @@ def test_the_lock_picks_the_cpu_torch_wheel(tmp_path):
 ENV_ONLY = """
 import importlib.util, gymnasium as gym, numpy as np, pbrl_envs
 from pbrl_envs.extras import MissingExtra
-absent = [m for m in ("torch", "stable_baselines3", "dm_control", "metaworld", "matplotlib", "minari")
-          if importlib.util.find_spec(m) is not None]
+absent = [m for m in ("torch", "stable_baselines3", "dm_control", "metaworld", "matplotlib", "minari",
+                      "crowdkit") if importlib.util.find_spec(m) is not None]
 assert not absent, absent
 try:
     gym.make("PbRL/Walker-walk-mistake0.3-v0")
@@ -253,6 +254,10 @@ try:
     import rime_agent
 except MissingExtra as error:
     print("AGENT:", error)
+try:
+    pbrl_envs.aggregate_labels([0, 0], ["a", "b"], [1.0, 1.0])
+except MissingExtra as error:
+    print("CROWD:", error)
 if importlib.util.find_spec("mujoco") is not None:
     env = gym.make("PbRL/Reacher-mistake0.3-v0")
     env.reset(seed=0)
@@ -276,6 +281,8 @@ def test_env_only_install(tmp_path):
     assert core.returncode == 0, core.stderr
     assert "DMC: task Walker-walk (a dm_control task) needs the [dmc] extra" in core.stdout
     assert "AGENT: rime_agent needs the [agent] extra: pip install 'pbrl-envs[agent]'" in core.stdout
+    crowd = "CROWD: aggregating a crowd's labels needs the [crowd] extra: pip install 'pbrl-envs[crowd]'"
+    assert crowd in core.stdout
     assert "REACHER" not in core.stdout
     # The console scripts pip wrote: one line naming the extra, no traceback.
     bin_dir, report = python.parent, sweep_to_report(tmp_path / "report")
