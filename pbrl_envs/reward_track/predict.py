@@ -222,10 +222,11 @@ def prediction_section(found: Prediction, folders: Sequence[str | Path], metric:
     if found.spearman is None:
         return [*lines, f"No task and teacher ranks two learners apart in both tracks ({found.points} "
                 "matched points): no correlation to report.", ""]  # fmt: skip
+    groups = f"{len(found.groups)} group{'' if len(found.groups) == 1 else 's'}"
     lines += [f"**Pooled within-group Spearman: {found.spearman:.2f} [{found.low:.2f}, {found.high:.2f}]** "
-              f"(95% bootstrap over both tracks' seeds; {found.points} points in {len(found.groups)} "
-              "groups).", "", "| task | teacher | learners, best first by the reward track | reward track | "
-              "RL final | Spearman |", "|---|---|---|---|---|---|"]  # fmt: skip
+              f"(95% bootstrap over both tracks' seeds; {found.points} points in {groups}).", "",
+              "| task | teacher | learners, best first by the reward track | reward track | RL final | "
+              "Spearman |", "|---|---|---|---|---|---|"]  # fmt: skip
     for g in found.groups:
         rho = "–" if g.spearman is None else f"{g.spearman:.2f}"
         lines.append(f"| {g.task} | {g.teacher} | {', '.join(g.learners)} | "

@@ -40,6 +40,11 @@ def test_disagreements_name_the_pairs_the_rl_track_orders_the_other_way():
     assert found.spearman == pytest.approx(0.5)
     assert found.low <= found.spearman <= found.high
     assert correlate(track, rl, seed=0, repetitions=300) == found  # seeded
+    from pbrl_envs.reward_track.predict import prediction_section
+
+    text = "\n".join(prediction_section(found, ["rl/dir"], "held-out agreement"))
+    assert "Pooled within-group Spearman: 0.50 [" in text and "5 points in 2 groups" in text
+    assert "- Walker-walk, mistake0.3: adt vs pebble" in text and "| Walker-walk | mistake0.3 | rime, adt" in text
     perfect = correlate({**track, (*W, "adt"): [0.6, 0.61]}, rl, repetitions=300)
     assert perfect.spearman == pytest.approx(1.0) and perfect.disagreements == ()
 
