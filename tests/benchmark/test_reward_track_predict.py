@@ -44,7 +44,8 @@ def test_disagreements_name_the_pairs_the_rl_track_orders_the_other_way():
 
     text = "\n".join(prediction_section(found, ["rl/dir"], "held-out agreement"))
     assert "Pooled within-group Spearman: 0.50 [" in text and "5 points in 2 groups" in text
-    assert "- Walker-walk, mistake0.3: adt vs pebble" in text and "| Walker-walk | mistake0.3 | rime, adt" in text
+    assert "- Walker-walk, mistake0.3: adt vs pebble" in text
+    assert "| Walker-walk | mistake0.3 | rime, adt, pebble |" in text
     perfect = correlate({**track, (*W, "adt"): [0.6, 0.61]}, rl, repetitions=300)
     assert perfect.spearman == pytest.approx(1.0) and perfect.disagreements == ()
 
