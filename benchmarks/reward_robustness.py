@@ -23,10 +23,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 import pbrl_envs
+
+if TYPE_CHECKING:
+    from pbrl_envs.reward_track.sweep import RewardSweep
 
 METHODS: dict[str, str] = {
     "CE (PEBBLE)": "pebble",
@@ -140,8 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def sweep_of(args: argparse.Namespace):  # -> RewardSweep (imported late: --help stays fast)
-    """The reward sweep the options describe."""
+def sweep_of(args: argparse.Namespace) -> RewardSweep:
+    """The reward sweep the options describe (the track is imported here: ``--help`` stays fast)."""
     from pbrl_envs.reward_track.cells import RewardPlan
     from pbrl_envs.reward_track.sweep import RewardSweep
 
