@@ -1,7 +1,9 @@
 """Install footprints: site-packages of the core install against the extras, each in a fresh venv.
 
 Each variant is ``pip install -c constraints.txt -e ".[EXTRAS]"`` into a new venv (from the package
-registry, at the lock's versions); the size is the venv's ``site-packages`` on disk.
+registry, at the lock's versions); the size is the venv's ``site-packages`` on disk, less an empty venv's
+(pip and what ``venv`` puts there itself). ``all+test`` is what ``make`` installs. The JSON is written
+after each variant, so a run cut short keeps what it measured.
 
     python benchmarks/install_footprint.py --out benchmarks/results/install_footprint.json
 """
@@ -9,8 +11,10 @@ registry, at the lock's versions); the size is the venv's ``site-packages`` on d
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
+import platform
 import subprocess
 import tempfile
 import time
@@ -19,7 +23,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LOCK = ROOT / "constraints.txt"
-VARIANTS = {"core": "", "core+mujoco": "[mujoco]", "dmc": "[dmc]", "agent+dmc": "[agent,dmc]", "all": "[all]"}
+VARIANTS = {
+    "core": "", "core+mujoco": "[mujoco]", "dmc": "[dmc]", "agent+dmc": "[agent,dmc]", "all": "[all]",
+    "all+test": "[all,test]",
+}  # fmt: skip
 
 
 def site_packages_bytes(env: Path) -> int:
@@ -56,11 +63,23 @@ def main() -> None:
             results[name] = {"extras": VARIANTS[name] or "(none)", "site_packages_mb": round(size / 2**20, 1),
                              "install_seconds": round(time.perf_counter() - started, 1)}  # fmt: skip
             row = results[name]
-            print(f"{name:<12} {row['site_packages_mb']:>8.1f} MB  ({row['install_seconds']} s)")
-    if args.out:
-        command = "python benchmarks/install_footprint.py --out " + str(args.out)
-        args.out.write_text(json.dumps({"command": command, "pip_itself_excluded": True, "variants": results},
-                                       indent=1) + "\n")  # fmt: skip
+            print(f"{name:<12} {row['site_packages_mb']:>8.1f} MB  ({row['install_seconds']} s)", flush=True)
+            if args.out:
+                write(args.out, results)
+
+
+def write(out: Path, results: dict[str, dict[str, object]]) -> None:
+    """The measurements so far, with the command and where they were taken."""
+    record = {
+        "command": f"python benchmarks/install_footprint.py --out {out}",
+        "date": datetime.date.today().isoformat(),
+        "python": platform.python_version(),
+        "machine": f"{os.cpu_count()} cores, {platform.machine()}",
+        "note": "site-packages of a fresh venv after pip install -c constraints.txt -e .[EXTRAS], minus an "
+        "empty venv's (pip itself); install_seconds include downloads from the package registry",
+        "variants": results,
+    }
+    out.write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

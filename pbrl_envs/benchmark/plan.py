@@ -23,7 +23,7 @@ from pbrl_envs.protocol import Protocol
 
 PRESET_SCHEDULES: Mapping[str, tuple[int | None, int | None, int | None]] = {
     "smoke": (2000, 1000, 2),
-    "demo": (15_000, 5000, 5),
+    "demo": (9000, 3000, 5),
     "cpu": (120_000, None, None),
     "paper": (None, None, None),
 }

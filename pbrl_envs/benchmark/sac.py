@@ -61,7 +61,7 @@ class SACSettings:
 
 
 _PAPER_LEARNING_RATE = {"Walker-walk": 5e-4, "Cheetah-run": 1e-3, "Quadruped-walk": 1e-4}
-_PRESET_NETWORKS = {"cpu": ((256, 256), 256), "demo": ((256, 256), 256), "smoke": ((64, 64), 64)}
+_PRESET_NETWORKS = {"cpu": ((256, 256), 256), "demo": ((128, 128), 128), "smoke": ((64, 64), 64)}
 
 
 def sac_settings(env: gym.Env, preset: str, overrides: dict[str, Any] | None = None) -> SACSettings:
