@@ -15,6 +15,9 @@ from one run, under the same load.
 With ``--steps`` below the preset's run length the schedule is scaled down in proportion (pre-training
 steps and the label budget; sessions stay ``feedback.per_session`` labels), so that every phase still
 happens; the ratio of such a short run is an indication only: pre-training weighs more in it.
+``--set FIELD=JSON`` overrides fields after the scaling (in the ``--before`` run too), e.g. the whole
+pre-training phase alone at its full length: ``--steps 10000 --set pretrain.seed_steps=1000 --set
+pretrain.unsupervised_steps=9000``.
 
     python benchmarks/agent_overhead.py --steps 120000            # the cpu preset's full run (~1.5 h)
     python benchmarks/agent_overhead.py --steps 120000 --parallel --threads 1   # the same, ~50 min, 2 cores
@@ -34,6 +37,7 @@ import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import torch
@@ -110,7 +114,9 @@ import rime_agent
 assert rime_agent.__file__.startswith(tree), rime_agent.__file__
 if threads:
     torch.set_num_threads(threads)
-seconds, agent = module.time_rime(env, module.scaled_config(env, preset, algo, steps), seed)
+overrides = json.loads(sys.argv[8])
+config = module.scaled_config(env, preset, algo, steps)
+seconds, agent = module.time_rime(env, config.override(overrides) if overrides else config, seed)
 parts = module.time_parts(agent.timers.state_dict())
 parts["loop_and_other"] = seconds - sum(parts.values())
 print(json.dumps({"rime_seconds": seconds, "parts_seconds": parts, "sessions": agent.sessions,
@@ -120,11 +126,18 @@ print(json.dumps({"rime_seconds": seconds, "parts_seconds": parts, "sessions": a
 
 
 def start_before(
-    tree: Path, env_id: str, preset: str, algo: str, steps: int, seed: int, threads: int | None
+    tree: Path,
+    env_id: str,
+    preset: str,
+    algo: str,
+    steps: int,
+    seed: int,
+    threads: int | None,
+    overrides: dict[str, Any],
 ) -> subprocess.Popen[str]:
     """Start the ``--before`` checkout's RIME run in a subprocess (``_BEFORE``); returns the process."""
     tree = tree.resolve()
-    argv = [str(tree), env_id, preset, algo, str(steps), str(seed), str(threads or 0)]
+    argv = [str(tree), env_id, preset, algo, str(steps), str(seed), str(threads or 0), json.dumps(overrides)]
     environment = {**os.environ, "PYTHONPATH": str(tree)}
     return subprocess.Popen([sys.executable, "-c", _BEFORE, *argv], cwd=tree, env=environment,
                             stdout=subprocess.PIPE, text=True)  # fmt: skip
@@ -154,16 +167,26 @@ def main() -> None:
         default=None,
         help="a checkout whose RIME runs in a third process at the same time (before/after)",
     )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=JSON",
+        help="override a field after the scaling (repeatable), e.g. pretrain.seed_steps=1000",
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the results as JSON")
     args = parser.parse_args()
+    overrides = {key: json.loads(value) for key, _, value in (item.partition("=") for item in args.set)}
     if args.threads:
         torch.set_num_threads(args.threads)
 
     config = scaled_config(args.env, args.preset, args.algo, args.steps)
+    if overrides:
+        config = config.override(overrides)
     before = None
     if args.before is not None:
         before = start_before(
-            args.before, args.env, args.preset, args.algo, args.steps, args.seed, args.threads
+            args.before, args.env, args.preset, args.algo, args.steps, args.seed, args.threads, overrides
         )
     if args.parallel:
         with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
@@ -197,7 +220,8 @@ def main() -> None:
         result = {
             "command": "python benchmarks/agent_overhead.py " + " ".join(sys.argv[1:]),
             "env": args.env, "preset": args.preset, "algo": args.algo, "steps": args.steps, "seed": args.seed,
-            "threads": torch.get_num_threads(), "parallel": args.parallel, "sac_seconds": sac_seconds,
+            "threads": torch.get_num_threads(), "parallel": args.parallel, "overrides": overrides,
+            "sac_seconds": sac_seconds,
             "rime_seconds": rime_seconds, "ratio": rime_seconds / sac_seconds, "parts_seconds": parts,
             "sessions": agent.sessions, "labels": agent.pbrl.feedback_used,
         }  # fmt: skip

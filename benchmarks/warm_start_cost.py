@@ -12,6 +12,8 @@ timed twice: as the agent runs it (the fresh batches' k-NN distances looked up i
 10000 rows, is not in the repeats) and with each batch's own k-NN (the code before issue 42).
 
     python benchmarks/warm_start_cost.py --out benchmarks/results/warm_start_cost.json
+    python benchmarks/warm_start_cost.py --envs PbRL/Walker-walk-mistake0.3-v0 --clock cpu \
+        --out benchmarks/results/warm_start_cost_knn.json     # issue 42: on a loaded machine
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -63,8 +66,14 @@ def states(env_id: str, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(observations, np.float32), np.asarray(actions, np.float32)
 
 
-def measure(env_id: str, fills: list[int], repeats: int, seed: int) -> dict[str, Any]:
-    """Seconds per env step of each variant and of one SAC update, at each buffer fill level."""
+def measure(
+    env_id: str, fills: list[int], repeats: int, seed: int, clock: Callable[[], float] = time.perf_counter
+) -> dict[str, Any]:
+    """Seconds per env step of each variant and of one SAC update, at each buffer fill level.
+
+    ``clock``: wall-clock (``time.perf_counter``), or this process's CPU time (``time.process_time``,
+    which other processes on a loaded machine do not inflate).
+    """
     obs, act = states(env_id, max(fills), seed)
     env = gym.make(env_id)
     metaworld = env.unwrapped.task.source == "metaworld"
@@ -73,7 +82,9 @@ def measure(env_id: str, fills: list[int], repeats: int, seed: int) -> dict[str,
         updates=5, batch_size=512 if metaworld else 1024
     )
     box = env.observation_space
-    buffer = PbRLReplayBuffer(max(fills), box, env.action_space, seed=seed)
+    # one row more than the largest fill: a full buffer may have wrapped, so the warm start would not
+    # look its k-NN up (the agent's buffer holds the whole run)
+    buffer = PbRLReplayBuffer(max(fills) + 1, box, env.action_space, seed=seed)
     sac = make_sac(box, env.action_space, net_arch=(256, 256), learning_rate=3e-4, batch_size=256,
                    buffer_size=max(fills), learning_starts=0, seed=seed, buffer_seed=seed, gamma=0.99,
                    tau=0.005, init_temperature=0.1, device="cpu")  # fmt: skip
@@ -96,15 +107,15 @@ def measure(env_id: str, fills: list[int], repeats: int, seed: int) -> dict[str,
             batch_obs, batch_act = stored[sac_rows], torch.as_tensor(buffer.actions[sac_rows, 0])
             reward = intrinsic(batch_obs, stored)
             warm.step(batch_obs, batch_act, reward)  # warm the allocator (and sync the k-NN lists)
-            start = time.perf_counter()
+            start = clock()
             for _ in range(repeats):
                 warm.step(batch_obs, batch_act, reward)  # SAC's own k-NN is SAC's cost under either target
-            rows[name].append((time.perf_counter() - start) / repeats)
+            rows[name].append((clock() - start) / repeats)
         buffer.sample_reward = lambda o, a, s: torch.zeros(len(o))
         sac.train(gradient_steps=1, batch_size=256)
-        start = time.perf_counter()
+        start = clock()
         sac.train(gradient_steps=repeats, batch_size=256)
-        rows["SAC update (256x256, batch 256)"].append((time.perf_counter() - start) / repeats)
+        rows["SAC update (256x256, batch 256)"].append((clock() - start) / repeats)
         buffer.sample_reward = None
     env.close()
     sac_mean = float(np.mean(rows["SAC update (256x256, batch 256)"]))
@@ -123,19 +134,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fills", type=int, nargs="+", default=[1000, 4000, 7000, 10000])
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                        help="cpu: this process's CPU time, for a loaded machine")  # fmt: skip
     parser.add_argument("--out", type=Path)
     args = parser.parse_args(argv)
     if args.repeats < 1 or min(args.fills) < 10:
         raise SystemExit(f"--repeats must be >= 1 and every --fills >= 10, got {args.repeats}, {args.fills}")
     torch.set_num_threads(1)
-    results = [measure(env_id, sorted(args.fills), args.repeats, args.seed) for env_id in args.envs]
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    results = [measure(env_id, sorted(args.fills), args.repeats, args.seed, clock) for env_id in args.envs]
     for result in results:
         print(result["env_id"])
         for name, minutes in result["minutes_over_9000_steps"].items():
             ratio = result["ratio_to_sac_update"][name]
             print(f"  {name:<48} {minutes:6.1f} min over 9000 steps  ({ratio:.2f}x a SAC update)")
     if args.out is not None:
-        write_json(args.out, {"results": results, "command": " ".join(sys.argv), "provenance": provenance()})
+        write_json(args.out, {"results": results, "clock": args.clock, "command": " ".join(sys.argv),
+                              "provenance": provenance()})  # fmt: skip
     return 0
 
 
