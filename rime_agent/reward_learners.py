@@ -35,9 +35,11 @@ ran: the preset's 9000 cost 11 CPU minutes a run). The selecting learners (``rim
 the initial weights and minibatches is drawn from the cell's seed, the same for every learner.
 
 Two settings of the track's own, besides the RIMEConfig fields (``--set LEARNER:KEY=VALUE``):
-``mixed_precision`` (``auto``, the default: on where the CPU has bf16 matmuls; ``true``; ``false``) trains
-in bf16 with float32 weights (:mod:`rime_agent.reward_mixed_precision`: a third of the time, scored in
-float32), and ``warm_start_calls`` (the warm-started learners).
+``mixed_precision`` (``false``, the default; ``true``; ``auto``: on where the CPU has bf16 matmuls) trains
+in bf16 with float32 weights (:mod:`rime_agent.reward_mixed_precision`: a third of the time on a CPU with
+bf16 matmuls, scored in float32; never the default, as a CPU without them runs bf16 several times slower and
+a default would make a cell's numbers depend on the machine), and ``warm_start_calls`` (the warm-started
+learners).
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ from rime_agent.reward_training import SessionStats, build_reward_learner
 
 _WEIGHTS_STREAM, _WARM_STREAM = 0x3EA9D, 0x3EA9E
 """Mixed into the cell's seed for the learner's torch generator and the warm start's draws."""
-TRACK_SETTINGS = {"mixed_precision": "auto", "warm_start_calls": 1000}
+TRACK_SETTINGS = {"mixed_precision": False, "warm_start_calls": 1000}
 """The track's own learner settings (not RIMEConfig fields) and their defaults."""
 WARM_START_CALLS = TRACK_SETTINGS["warm_start_calls"]
 """Warm-start calls of ``rime-ws`` unless ``warm_start_calls`` says otherwise."""
