@@ -231,7 +231,11 @@ def _invalid_reason(out: Path, cell: Cell) -> str:
 def list_entries(
     entries: Mapping[str, str], load: Callable[[str], Any], describe: Callable[[Any], str], width: int
 ) -> int:
-    """Print a line per registered entry (``name -> target``): its description, or why it cannot load."""
+    """Print a line per registered entry (``name -> target``): its description, or why it cannot load.
+
+    Names are padded to ``width``, or to the longest name where one is longer.
+    """
+    width = max([width, *map(len, entries)])
     for name, target in entries.items():
         try:
             text = describe(load(name))
