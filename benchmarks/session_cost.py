@@ -35,13 +35,32 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
-from reward_robustness import reward_config
 
 import pbrl_envs
+from pbrl_envs import RewardLearnerConfig
 from pbrl_envs.benchmark.cell import provenance, write_json
+from rime_agent.config import RIMEConfig
 from rime_agent.preferences import PreferenceDataset
+from rime_agent.reward_learners import rime_config
 from rime_agent.reward_model import RewardEnsemble
 from rime_agent.reward_training import RewardTrainer, build_reward_learner
+
+
+def reward_config(
+    task: str, algo: str, labels: int, per_session: int, overrides: tuple[tuple[str, object], ...]
+) -> RIMEConfig:
+    """The ``cpu`` preset of ``algo`` with ``overrides``, resolved as the reward track resolves a learner's.
+
+    The labels and sessions are the benchmark's, so what depends on them (the learning-rate warm-up) is
+    derived as for an agent that asks ``labels`` labels in sessions of ``per_session``.
+    """
+    env = gym.make(pbrl_envs.env_id(task, "oracle")).unwrapped
+    spec = RewardLearnerConfig(
+        task=task, obs_dim=env.observation_space.shape[0], act_dim=env.action_space.shape[0],
+        segment_length=env.segment_length, labels=labels, per_session=per_session, overrides=dict(overrides),
+    )  # fmt: skip
+    env.close()
+    return rime_config(algo, spec, {})
 
 
 def warmed_up_learner(

@@ -53,9 +53,10 @@ def test_a_single_teacher_passes_through_whatever_the_setting(aggregate):
 
 
 @pytest.mark.parametrize("aggregate", ["none", "majority", "dawid-skene"])
-def test_a_run_with_a_crowd_asks_pairs_by_k_and_trains_on_what_the_setting_says(aggregate):
+def test_a_run_with_a_crowd_asks_pairs_by_k_and_trains_on_what_the_setting_says(aggregate, tmp_path):
     env = gym.make(CROWD)
-    agent = RIME(env, tiny_config(crowd__aggregate=aggregate, feedback__per_session=9, feedback__total=27))
+    config = tiny_config(crowd__aggregate=aggregate, feedback__per_session=9, feedback__total=27)
+    agent = RIME(env, config, run_dir=tmp_path)
     agent.learn()
     pbrl = env.unwrapped
     assert agent.feedback_asked == pbrl.feedback_used == 27  # 3 sessions of 3 pairs x 3 labels
