@@ -1,7 +1,7 @@
 """RIME beside PEBBLE in a few minutes: the same noisy teacher, and what RIME's denoiser made of it.
 
 Trains the reference RIME agent and PEBBLE side by side (one process and one torch thread each) on
-Walker-walk with a teacher that flips 30% of its answers, with the ``demo`` preset (9k steps, 500 labels
+Walker-walk with a teacher that flips 30% of its answers, with the ``demo`` preset (9k steps, 1000 labels
 in 5 sessions). Both get the same seed, so the same pairs meet the same noise. Each run's lines (a
 feedback session, an evaluation) are printed as they happen. Then, per session, what RIME's discriminator
 did, read against the env's evaluation-only feedback log: how much it trusted and flipped, how clean its

@@ -33,7 +33,7 @@ from torch import nn
 from pbrl_envs import AlgorithmConfig
 from pbrl_envs.wrappers import LearnedReward
 
-SIZES = {"smoke": ((64, 64), 64, 64), "demo": ((128, 128), 128, 128), "cpu": ((256, 256), 256, 256)}
+SIZES = {"smoke": ((64, 64), 64, 64), "demo": ((128, 128), 128, 256), "cpu": ((256, 256), 256, 256)}
 """Per preset: SAC hidden sizes, SAC batch, reward-network width (``paper``: the DMControl SAC table)."""
 
 

@@ -19,9 +19,9 @@ The presets' overrides (``PRESETS``) are data in :mod:`rime_agent.variants`, re-
   The networks are measured against the true reward: SAC at them learns Button-press (100% by 60-80k
   steps) but not Hammer (0-10% after 250k, 3 seeds), so cpu-preset Hammer runs are a floor. The paper's
   Meta-World SAC (3x256, batch 512, 1M steps) would take a sac run alone over 8 hours on one core.
-- ``demo``: 9k steps, 500 labels (5 sessions of 100, every 1000 steps from step 2500), SAC and reward
-  networks of 128 units, 10-15 reward epochs a session (the discriminator's threshold tightens over
-  epochs, so that it filters and flips within the run): a few minutes, for ``make demo``.
+- ``demo``: 9k steps, 1000 labels (5 sessions of 200, every 1000 steps from step 2500), SAC [128, 128]
+  with batch 128, 10-20 reward epochs a session (the discriminator's threshold tightens over epochs, so
+  that it filters and flips within the run): a few minutes, for ``make demo``.
 - ``smoke``: tiny networks and schedules that finish in well under a minute, for tests.
 
 Example:

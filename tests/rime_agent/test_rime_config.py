@@ -181,7 +181,7 @@ def test_the_spread_presets_take_their_schedule_from_protocol_scaled(task, algo)
     warm = task == "Cheetah-run" and algo == "rime"  # the RIME table's 2000; the sessions stay the protocol's
     assert cpu.pretrain.unsupervised_steps == (2000 if warm else scaled.unsupervised_steps)
     demo = resolve(RIMEConfig.preset("demo", algo), env.task, env.protocol, env.feedback_left)
-    assert (demo.feedback.total, demo.feedback.every, demo.pretrain.unsupervised_steps) == (500, 1000, 1500)
+    assert (demo.feedback.total, demo.feedback.every, demo.pretrain.unsupervised_steps) == (1000, 1000, 1500)
 
 
 @pytest.mark.parametrize("env_id", ["PbRL/Button-press-mistake0.3-v0", "PbRL/Hammer-mistake0.2-v0"])
