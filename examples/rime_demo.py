@@ -4,10 +4,10 @@ Trains the reference RIME agent and PEBBLE side by side (one process and one tor
 Walker-walk with a teacher that flips 30% of its answers, with the ``demo`` preset (9k steps, 1000 labels
 in 5 sessions). Both get the same seed, so they meet the same teacher, whose noise is keyed to the pair.
 Each run's lines (a feedback session, an evaluation) are printed as they happen. Then, per session, what
-RIME's discriminator did, read against the env's evaluation-only feedback log: how much it trusted and flipped, how clean its
-trusted set was (precision) next to the teacher's own label accuracy, and how often a flip undid a real
-mistake; how well each reward model agrees with the noise-free labels; the evaluation returns of both,
-and where the time went. Each run's learning curve is written to ``RUN_DIR/ALGO/curve.png``.
+RIME's discriminator did, read against the env's evaluation-only feedback log: how much it trusted and
+flipped, how clean its trusted set was (precision) next to the teacher's own label accuracy, and how often
+a flip undid a real mistake; how well each reward model agrees with the noise-free labels; the evaluation
+returns of both, and where the time went. Each run's learning curve is written to ``RUN_DIR/ALGO/curve.png``.
 
     python examples/rime_demo.py [--env PbRL/Walker-walk-mistake0.3-v0] [--algos rime,pebble] [--seed 0]
 """
