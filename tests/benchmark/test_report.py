@@ -433,10 +433,11 @@ def test_cli_errors_and_sweep_files(tmp_path, capsys):
     assert cli.main(["list"]) == 0
     listed = capsys.readouterr().out.splitlines()
     sac = "upper bound: SB3 SAC on the true reward (not PbRL)  [pbrl_envs.benchmark.sac:sac]"
-    assert f"sac            {sac}" in listed
+    width = max(len(line.split()[0]) for line in listed)  # the names are padded to the longest
+    assert f"{'sac':<{width}} {sac}" in listed
     assert not [line for line in listed if ":class:" in line or "``" in line]  # no docstring markup
     rime = next(line for line in listed if line.startswith("rime "))
-    assert rime.startswith("rime           RIME: warm start + denoising discriminator (lower and upper")
+    assert rime.startswith(f"{'rime':<{width}} RIME: warm start + denoising discriminator (lower and upper")
 
 
 def test_a_sweep_file_runs_like_the_options(tmp_path, capsys):

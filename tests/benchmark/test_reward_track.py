@@ -210,7 +210,7 @@ def test_an_unknown_learner_names_the_registered_ones():
     with pytest.raises(
         ValueError,
         match=r"^unknown reward learner 'nope'; registered: adt, ls, mae, pebble, rime, "
-        r"rime-paper, rime-ws, rime-ws-paper, tce \(or give module:attr\)$",
+        r"rime-paper, rime-ws, tce \(or give module:attr\)$",
     ):
         load_learner("nope")
 

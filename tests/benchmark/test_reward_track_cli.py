@@ -101,7 +101,7 @@ def test_bad_input_gets_one_line_naming_it(tmp_path, capsys):
     base = ["run", "--tasks", "Reacher", "--seeds", "0", *SMALL, "--cache", str(tmp_path / "cache"),
             "--out", str(tmp_path / "out")]  # fmt: skip
     line = one_line_error([*base, "--learners", "nope", "--teachers", "oracle"], capsys)
-    registered = "adt, ls, mae, pebble, rime, rime-paper, rime-ws, rime-ws-paper, tce"
+    registered = "adt, ls, mae, pebble, rime, rime-paper, rime-ws, tce"
     assert f"unknown reward learner 'nope'; registered: {registered}" in line
     line = one_line_error([*base, "--learners", "pebble", "--teachers", "oracle,mistke0.3"], capsys)
     assert "teacher 'mistke0.3' does not parse: unknown teacher component 'mistke0.3'" in line
@@ -127,7 +127,7 @@ def test_list_names_the_reference_learners(capsys):
     code, stdout, _ = reward(["list"], capsys)
     names = [line.split()[0] for line in stdout.strip().splitlines()]
     assert code == 0
-    assert names == ["adt", "ls", "mae", "pebble", "rime", "rime-paper", "rime-ws", "rime-ws-paper", "tce"]
+    assert names == ["adt", "ls", "mae", "pebble", "rime", "rime-paper", "rime-ws", "tce"]
     assert "RIME's discriminator, the paper's semantics" in stdout
 
 
