@@ -9,7 +9,7 @@
    (noise-free) label prefers, ties left out. The rational labels are evaluation-only keys, read with
    ``include_truth=True`` for this step alone.
 
-    python examples/offline_reward.py                        # ~1 minute on one core
+    python examples/offline_reward.py                        # ~20 s on one core
     python examples/offline_reward.py --pairs 400 --episodes 3 --epochs 30   # a quick look
 """
 
