@@ -32,6 +32,31 @@ def rollout(env: gym.Env, steps: int, seed: int | None = 0, action_seed: int = 0
     return infos
 
 
+HIDE_MODULES = """
+import importlib.abc, sys
+class Hide(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.partition(".")[0] in {hidden!r}:
+            raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
+        return None
+sys.meta_path.insert(0, Hide())
+"""
+"""Prepended to a script so that the top-level modules ``hidden`` cannot be imported in it."""
+
+
+@pytest.fixture
+def python_without():
+    """``run(hidden, code, timeout)``: ``code`` in a fresh interpreter where ``hidden`` cannot be imported."""
+    import subprocess
+    import sys
+
+    def run(hidden: list[str], code: str, timeout: float = 120) -> subprocess.CompletedProcess:
+        script = HIDE_MODULES.format(hidden=sorted(hidden)) + code
+        return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=timeout)
+
+    return run
+
+
 @pytest.fixture
 def reacher() -> gym.Env:
     """A Reacher env with a mistake teacher, 400 steps (8 episodes) taken."""

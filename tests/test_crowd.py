@@ -192,23 +192,14 @@ def test_aggregate_refuses_bad_input():
     assert len(empty) == 0
 
 
-def test_without_crowd_kit_aggregating_names_the_extra_in_one_line():
-    import subprocess
-    import sys
-
+def test_without_crowd_kit_aggregating_names_the_extra_in_one_line(python_without):
     code = (
-        "import importlib.abc, sys\n"
-        "class Hide(importlib.abc.MetaPathFinder):\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name.partition('.')[0] == 'crowdkit':\n"
-        "            raise ModuleNotFoundError(name, name=name)\n"
-        "sys.meta_path.insert(0, Hide())\n"
         "import pbrl_envs\n"
         "from pbrl_envs.teachers.aggregate import aggregate\n"
         "assert 'pandas' not in sys.modules and 'crowdkit' not in sys.modules\n"
         "aggregate([0, 0], ['a', 'b'], [1.0, 1.0])\n"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    result = python_without(["crowdkit"], code)
     last = result.stderr.strip().splitlines()[-1]
     assert result.returncode == 1 and last.startswith("pbrl_envs.extras.MissingExtra: "), result.stderr
     assert last.endswith(

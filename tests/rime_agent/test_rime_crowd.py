@@ -81,23 +81,14 @@ def test_the_setting_is_checked_and_old_configs_read_as_none():
     assert RIMEConfig.from_dict(old).crowd.aggregate == "none"
 
 
-def test_an_aggregator_without_crowd_kit_is_one_line_from_rime_train(tmp_path):
-    import subprocess
-    import sys
-
+def test_an_aggregator_without_crowd_kit_is_one_line_from_rime_train(tmp_path, python_without):
     code = (
-        "import importlib.abc, sys\n"
-        "class Hide(importlib.abc.MetaPathFinder):\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name.partition('.')[0] == 'crowdkit':\n"
-        "            raise ModuleNotFoundError(name, name=name)\n"
-        "sys.meta_path.insert(0, Hide())\n"
         "from pbrl_envs.scripts import rime_train\n"
         "sys.argv = ['rime-train', '--env', 'PbRL/Reacher-crowdmixed_k3-v0', '--crowd.aggregate', 'majority',"
         f" '--run-dir', {str(tmp_path / 'run')!r}]\n"
         "sys.exit(rime_train())\n"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    result = python_without(["crowdkit"], code, timeout=300)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1, result.stderr
     assert lines[0].startswith("rime-train: error: ") and lines[0].endswith(
