@@ -47,10 +47,10 @@ def session_rows(feedback: Any, segments: tuple[np.ndarray, ...], aggregate: str
     labels = feedback.labels
     if aggregate != "none" and len(np.unique(pair)) < len(pair):
         from pbrl_envs import aggregate_labels
+        from pbrl_envs.teachers.aggregate import first_rows
 
         found = aggregate_labels(pair, feedback.labellers, labels, aggregate)
-        first = {int(p): i for i, p in reversed(list(enumerate(pair.tolist())))}
-        rows = np.array([first[int(p)] for p in found.pair.tolist()], dtype=np.int64)
+        rows = first_rows(pair, found.pair)
         labels = found.labels
     picked = pair[rows]
     return (

@@ -96,12 +96,12 @@ def session_batch(
     if teacher.aggregate is None or not len(rows):
         return rows, answer.labels[rows], answer.corrupted[rows]
     from pbrl_envs import aggregate_labels
+    from pbrl_envs.teachers.aggregate import first_rows
 
     config: Any = teacher.config
     names = np.asarray(config.labellers)[answer.labeller[rows]]
     found = aggregate_labels(answer.pair[rows], names, answer.labels[rows], teacher.aggregate)
-    first = {p: r for r, p in reversed(list(zip(rows.tolist(), answer.pair[rows].tolist(), strict=True)))}
-    chosen = np.array([first[p] for p in found.pair.tolist()], dtype=np.int64)
+    chosen = rows[first_rows(answer.pair[rows], found.pair)]
     return chosen, found.labels, found.labels != answer.rational[chosen]
 
 

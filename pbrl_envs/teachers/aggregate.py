@@ -33,7 +33,7 @@ from pbrl_envs.extras import require
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["AGGREGATORS", "Aggregated", "aggregate", "from_frame", "to_frame"]
+__all__ = ["AGGREGATORS", "Aggregated", "aggregate", "first_rows", "from_frame", "to_frame"]
 
 AGGREGATORS: dict[str, str] = {
     "majority": "MajorityVote",
@@ -95,6 +95,21 @@ def to_frame(pair: Any, labeller: Any, labels: Any) -> pd.DataFrame:
     pair, labeller, labels = _checked(pair, labeller, labels)
     keep = ~np.isnan(labels)
     return pd.DataFrame({"task": pair[keep], "worker": labeller[keep], "label": labels[keep].astype(float)})
+
+
+def first_rows(pair: Any, wanted: Any) -> np.ndarray:
+    """int64 ``(len(wanted),)``: for each pair id of ``wanted``, the index of its first row in ``pair``.
+
+    Where an aggregated label goes back into per-row data (its query id, its segments): the pair's first row.
+
+    Example:
+        >>> first_rows([7, 3, 7, 3, 9], [3, 9, 7]).tolist()
+        [1, 4, 0]
+    """
+    first: dict[Any, int] = {}
+    for row, p in enumerate(np.asarray(pair).tolist()):
+        first.setdefault(p, row)
+    return np.array([first[p] for p in np.asarray(wanted).tolist()], dtype=np.int64)
 
 
 def from_frame(result: pd.Series, order: np.ndarray, votes: np.ndarray) -> Aggregated:
