@@ -32,6 +32,7 @@ from pbrl_envs.reward_track import RewardLearner, RewardLearnerConfig
 from pbrl_envs.suites import PAPER_TASKS, TASKS, TaskSpec
 from pbrl_envs.teachers import PAPER_TEACHER_GRID, Labels, ScriptedTeacher, TeacherConfig, make_teacher
 from pbrl_envs.teachers.aggregate import aggregate as aggregate_labels
+from pbrl_envs.teachers.aggregate import first_rows
 from pbrl_envs.teachers.crowd import CrowdConfig, CrowdTeacher
 from pbrl_envs.vector import call_each, query_each
 
@@ -67,6 +68,7 @@ __all__ = [
     "bar_wanted",
     "call_each",
     "env_id",
+    "first_rows",
     "is_success_metric",
     "load_env_state",
     "make_teacher",

@@ -46,8 +46,7 @@ def session_rows(feedback: Any, segments: tuple[np.ndarray, ...], aggregate: str
     rows = np.arange(len(pair))
     labels = feedback.labels
     if aggregate != "none" and len(np.unique(pair)) < len(pair):
-        from pbrl_envs import aggregate_labels
-        from pbrl_envs.teachers.aggregate import first_rows
+        from pbrl_envs import aggregate_labels, first_rows
 
         found = aggregate_labels(pair, feedback.labellers, labels, aggregate)
         rows = first_rows(pair, found.pair)

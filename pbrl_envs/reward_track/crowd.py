@@ -95,8 +95,7 @@ def session_batch(
     answer = pairs.answer
     if teacher.aggregate is None or not len(rows):
         return rows, answer.labels[rows], answer.corrupted[rows]
-    from pbrl_envs import aggregate_labels
-    from pbrl_envs.teachers.aggregate import first_rows
+    from pbrl_envs import aggregate_labels, first_rows
 
     config: Any = teacher.config
     names = np.asarray(config.labellers)[answer.labeller[rows]]
